@@ -1,0 +1,1 @@
+"""The I/O edge: archive models, reading and validating archives, decoding images, writing files."""

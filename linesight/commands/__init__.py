@@ -1,0 +1,1 @@
+"""One module per ``linesight`` command; each defines ``register(app, simulate_app)``."""
