@@ -1,0 +1,1 @@
+"""Statistical process control charts and run rules (pure)."""
