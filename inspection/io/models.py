@@ -12,13 +12,14 @@ calibration id known, does ``triangle_face`` match the PLY) live in
 from __future__ import annotations
 
 import math
+import re
 from datetime import UTC, datetime
-from pathlib import PurePosixPath, PureWindowsPath
 from typing import Annotated, Any, Literal
 
 from pydantic import (
     AfterValidator,
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     field_validator,
@@ -74,12 +75,17 @@ def safe_relative_path(value: str) -> str:
         raise ValueError("image path must be a non-empty string")
     if "\x00" in value:
         raise ValueError(f"image path {value!r} contains a NUL byte")
-    posix = PurePosixPath(value.replace("\\", "/"))
-    if posix.is_absolute() or PureWindowsPath(value).is_absolute() or PureWindowsPath(value).drive:
+    # Plain string tests rather than PurePosixPath / PureWindowsPath: the same decisions,
+    # but this runs for every image of every capture at scan time (pathlib is ~10x slower).
+    posix = value.replace("\\", "/")
+    if posix.startswith("/") or _DRIVE.match(value):
         raise ValueError(f"image path {value!r} is absolute; it must be relative to its folder")
-    if any(part == ".." for part in posix.parts):
+    if ".." in posix.split("/"):
         raise ValueError(f"image path {value!r} leaves its folder ('..')")
     return value
+
+
+_DRIVE = re.compile(r"^[A-Za-z]:")  # a Windows drive, with or without a root ("C:x", "C:\\x")
 
 
 RelPath = Annotated[str, AfterValidator(safe_relative_path)]
@@ -99,13 +105,22 @@ Mat3 = Annotated[list[Row3], Field(min_length=3, max_length=3)]
 Mat2x3 = Annotated[list[Row3], Field(min_length=2, max_length=2)]
 
 
+def _iso_text(value: Any) -> Any:
+    """archive-v1 times are ISO 8601 text; pydantic alone would also take unix seconds."""
+    if not isinstance(value, str | datetime):
+        raise ValueError(
+            f"timestamp must be ISO 8601 UTC text (e.g. 2026-12-01T08:15:02Z), got {value!r}"
+        )
+    return value
+
+
 def _utc(value: datetime) -> datetime:
     if value.tzinfo is None:
         raise ValueError("timestamp must carry a time zone (ISO 8601 UTC, e.g. 2026-12-01T08:15:02Z)")
     return value.astimezone(UTC)
 
 
-UtcDatetime = Annotated[datetime, AfterValidator(_utc)]
+UtcDatetime = Annotated[datetime, BeforeValidator(_iso_text), AfterValidator(_utc)]
 
 
 # --------------------------------------------------------------------------- archive
@@ -320,7 +335,13 @@ class WeldLabels(_Model):
 
 
 class DotTarget(_Model):
-    """``calibration/<id>/dots/target.json``: a circle grid."""
+    """``calibration/<id>/dots/target.json``: a circle grid.
+
+    Extra fields are kept (``target.model_extra``), not dropped: writers put per-image
+    information there (e.g. the simulator's ``fixture_poses``) that calibration needs.
+    """
+
+    model_config = ConfigDict(extra="allow", frozen=True)
 
     rows: int
     cols: int
