@@ -24,10 +24,10 @@ demo: install
 	$(PY) -m linesight.demo --data $(DATA) --jobs $(JOBS)
 
 test: install
-	$(PY) -m pytest -q -n $(JOBS) -m "not slow" --timeout 300
+	$(PY) -m pytest -q -n $(JOBS) --timeout 300 --basetemp=build/pytest
 
 test-slow: install
-	$(PY) -m pytest -q -n $(JOBS) -m slow --timeout 1800
+	$(PY) -m pytest -q -n $(JOBS) -m slow --timeout 1800 --basetemp=build/pytest-slow
 
 lint: install
 	$(VENV)/bin/ruff check .
