@@ -19,7 +19,9 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-simulate_app = typer.Typer(help="Write simulated capture archives (test data).", no_args_is_help=True)
+simulate_app = typer.Typer(
+    help="Write simulated capture archives (test data).", no_args_is_help=True
+)
 app.add_typer(simulate_app, name="simulate")
 
 # Command modules, in the order they appear in --help. Each defines register(app, simulate_app).
@@ -44,7 +46,9 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _main(
-    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version."
+    ),
 ) -> None:
     """linesight."""
 

@@ -116,7 +116,9 @@ def _iso_text(value: Any) -> Any:
 
 def _utc(value: datetime) -> datetime:
     if value.tzinfo is None:
-        raise ValueError("timestamp must carry a time zone (ISO 8601 UTC, e.g. 2026-12-01T08:15:02Z)")
+        raise ValueError(
+            "timestamp must carry a time zone (ISO 8601 UTC, e.g. 2026-12-01T08:15:02Z)"
+        )
     return value.astimezone(UTC)
 
 

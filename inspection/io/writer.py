@@ -54,7 +54,9 @@ def write_png(path: Path, image: np.ndarray, *, compression: int = 3) -> None:
     img = np.asarray(image)
     if img.ndim == 3:
         if img.shape[2] != 3 or img.dtype != np.uint8:
-            raise ValueError(f"colour PNGs must be (H, W, 3) uint8 RGB, got {img.shape} {img.dtype}")
+            raise ValueError(
+                f"colour PNGs must be (H, W, 3) uint8 RGB, got {img.shape} {img.dtype}"
+            )
         img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
     elif img.ndim != 2 or img.dtype not in (np.uint8, np.uint16):
         raise ValueError(f"grey PNGs must be (H, W) uint8 or uint16, got {img.shape} {img.dtype}")

@@ -7,7 +7,9 @@ from pathlib import Path
 import typer
 
 
-def schemas(outdir: Path = typer.Argument(Path("docs/schemas"), help="Folder to write *.schema.json into.")) -> None:
+def schemas(
+    outdir: Path = typer.Argument(Path("docs/schemas"), help="Folder to write *.schema.json into."),
+) -> None:
     """Export JSON Schemas of the archive-v1 files (capture, labels, calibration, CAD, ...)."""
     from inspection.io.models import model_schemas
     from inspection.io.writer import write_json
