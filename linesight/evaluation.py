@@ -63,11 +63,9 @@ class EvaluationError(ValueError):
 def read_jsonl(path: Path) -> list[dict[str, Any]]:
     """Read a JSON-lines file; a malformed line is an :class:`EvaluationError` naming it."""
     rows = []
-    try:
-        fh = open(path, encoding="utf-8")
-    except FileNotFoundError:
-        raise EvaluationError(f"{path}: no such file (run `linesight inspect` first)") from None
-    with fh:
+    if not Path(path).is_file():
+        raise EvaluationError(f"{path}: no such file (run `linesight inspect` first)")
+    with open(path, encoding="utf-8") as fh:
         for n, line in enumerate(fh, 1):
             if not line.strip():
                 continue

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from datetime import UTC, datetime
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 
 import typer
 
 
-class Segmentation(str, Enum):
+class Segmentation(StrEnum):
     model = "model"
     oracle = "oracle"
 
