@@ -19,9 +19,32 @@ import numpy as np
 __all__ = ["write_json", "write_png", "write_bytes_atomic", "write_archive_info", "dumps_json"]
 
 
+def _is_flat(value: Any) -> bool:
+    """A list of scalars, or of lists of scalars (a point, a matrix, a polyline)."""
+    scalar = (int, float, str, bool, type(None))
+    return isinstance(value, list) and all(
+        isinstance(v, scalar) or (isinstance(v, list) and all(isinstance(w, scalar) for w in v))
+        for v in value
+    )
+
+
+def _dumps(obj: Any, level: int) -> str:
+    pad, inner = " " * level, " " * (level + 1)
+    if isinstance(obj, dict) and obj:
+        items = [
+            f"{inner}{json.dumps(k, ensure_ascii=False)}: {_dumps(v, level + 1)}"
+            for k, v in obj.items()
+        ]
+        return "{\n" + ",\n".join(items) + "\n" + pad + "}"
+    if isinstance(obj, list) and obj and not _is_flat(obj):
+        return "[\n" + ",\n".join(inner + _dumps(v, level + 1) for v in obj) + "\n" + pad + "]"
+    return json.dumps(obj, ensure_ascii=False, allow_nan=False, separators=(", ", ": "))
+
+
 def dumps_json(obj: Any) -> str:
-    """Compact-but-readable, deterministic JSON (UTF-8, keys in insertion order)."""
-    return json.dumps(obj, ensure_ascii=False, indent=1, allow_nan=False)
+    """Readable, deterministic JSON (UTF-8, keys in insertion order): objects one key a
+    line, number arrays (points, matrices, polylines) on one line each."""
+    return _dumps(obj, 0)
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
