@@ -796,6 +796,8 @@ def _split_record_ids(rows: Rows) -> Rows:
         return v.split() if isinstance(v, str) else v
 
     if isinstance(rows, pd.DataFrame):
+        if rows.empty:  # an empty frame's columns have no useful dtype: same as no rows
+            return []
         if "record_ids" in rows.columns:
             rows = rows.assign(record_ids=[split(v) for v in rows["record_ids"]])
         return rows

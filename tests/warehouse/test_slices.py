@@ -175,3 +175,12 @@ def test_queries_follow_rewrites_of_cached_tables(wh, make, v1, v2):
     assert wh.query("latest_versions")["version"].tolist() == [v2.short_hash]
     assert wh.query("pr_segment_table").empty  # the latest version has no evaluation yet
     assert wh.query("u_series")["defects"].tolist() == [1]
+
+
+def test_empty_weld_truth_frame_is_accepted(tmp_path):
+    """An empty DataFrame (no labelled weld truths that day) writes like no rows."""
+    import pandas as pd
+
+    from warehouse.warehouse import _split_record_ids
+
+    assert _split_record_ids(pd.DataFrame({"record_ids": pd.Series([], dtype="float64")})) == []
