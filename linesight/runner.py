@@ -7,6 +7,7 @@ capture folder), so output files are deterministic whatever the number of worker
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import multiprocessing
 import os
@@ -104,6 +105,29 @@ def _worker_inspect(ref: CaptureRef) -> CaptureOutcome:
     return inspect_one(_WORKER["archive"], ref, _WORKER["ctx"])  # type: ignore[arg-type]
 
 
+# Modules the worker processes need, imported once by the fork server so that each worker
+# starts in milliseconds instead of re-importing OpenCV, trimesh and torch (seconds).
+_PRELOAD = [
+    "linesight.runner",
+    "linesight.inspectors",
+    "inspection.io.archive",
+    "inspection.paint",
+    "linesight.weld_inspector",
+]
+
+
+def _pool_context() -> multiprocessing.context.BaseContext:
+    """A ``forkserver`` context with the inspection modules preloaded.
+
+    The fork server is a fresh, single-threaded process, so forking from it is safe even
+    when this process runs threads (Dagster, OpenMP); plain ``fork`` would not be.
+    """
+    ctx = multiprocessing.get_context("forkserver")
+    preload = [m for m in _PRELOAD if importlib.util.find_spec(m) is not None]
+    ctx.set_forkserver_preload(preload)
+    return ctx
+
+
 def inspect_refs(
     archive: Archive,
     refs: Sequence[CaptureRef],
@@ -118,7 +142,7 @@ def inspect_refs(
         for ref in refs:
             yield inspect_one(archive, ref, ctx)
         return
-    mp = multiprocessing.get_context("spawn")
+    mp = _pool_context()
     with ProcessPoolExecutor(
         max_workers=jobs, mp_context=mp, initializer=_init_worker, initargs=(str(archive.root), ctx)
     ) as pool:
