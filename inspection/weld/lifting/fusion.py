@@ -1,0 +1,620 @@
+"""Fusing lifted points into one ordered 3-D polyline per physical defect.
+
+The weld paper (Sec. 3) fuses the reconstructed trajectories "across views" and
+aggregates the point-wise covariances "along the fitted trajectory to derive
+millimetre-level bounds". Here:
+
+* :func:`cluster_point_sets` groups the lifted chains of both views that belong to one
+  defect: chains linked by cross-view correspondences, and chains of the same class whose
+  free end comes within ``join_gap_mm`` of another (a defect broken at a CAD edge or an
+  occlusion stays one curve: cross-face continuity);
+* :func:`order_along_curve` orders an unordered cloud of curve points: points are pooled in
+  voxels, a minimum spanning tree joins the voxel centres, and its longest path (the tree's
+  diameter) is the curve's spine; a cloud whose tree falls apart (gaps longer than
+  ``max_edge_mm``) gives one spine per piece;
+* :func:`fuse_curve` projects every point onto the spine (arc length), averages the points
+  in ``step_mm`` bins (information-weighted, ``(sum W_i)^-1 sum W_i X_i`` with
+  ``W_i = Sigma_i^-1``, or plainly for the baseline), fills short empty bins, smooths
+  lightly, places the ends at the chains' free ends and resamples at ``step_mm``;
+* :func:`curve_bound` turns per-vertex covariances into the records-v1 ``sigma_mm`` and
+  ``bound95_mm``: inner vertices count only the error across the curve (the distance to a
+  curve ignores the along-curve component), the two end vertices their full error.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra, minimum_spanning_tree
+from scipy.spatial import cKDTree
+
+from inspection.weld.lifting._arrays import as_points
+from inspection.weld.lifting.uncertainty import (
+    distance_quantile,
+    perpendicular_covariance,
+    perpendicular_sigma,
+)
+
+__all__ = [
+    "FusedCurve",
+    "PointSet",
+    "cluster_point_sets",
+    "curve_bound",
+    "fuse_curve",
+    "order_along_curve",
+]
+
+#: A chain's free end is trusted to place the curve's end when its sigma along the curve is
+#: at most this many times the best chain end's (and at most 0.3 mm otherwise).
+END_TRUST = 2.0
+#: Order in which point sources are preferred when a bin's weights tie.
+SOURCES = ("triangulated", "monocular", "ray_cast")
+
+
+@dataclass(frozen=True, eq=False)
+class PointSet:
+    """3-D points lifted from one centreline chain of one view.
+
+    Attributes
+    ----------
+    view : str
+        Camera name.
+    class_name : str
+    points_mm : (n, 3) float64, module frame, in chain order
+    covariances : (n, 3, 3) float64, mm^2
+    sources : tuple of str
+        Per point: ``triangulated``, ``ray_cast`` or ``monocular``.
+    free_ends : (bool, bool)
+        Whether the chain's first / last point is a free end of the defect.
+    probability : float or None
+        Mean segmenter probability of the chain's mask component.
+    key : int
+        Identifier of the chain (links refer to it).
+    """
+
+    view: str
+    class_name: str
+    points_mm: np.ndarray
+    covariances: np.ndarray
+    sources: tuple[str, ...]
+    free_ends: tuple[bool, bool] = (True, True)
+    probability: float | None = None
+    key: int = 0
+
+    def __len__(self) -> int:
+        return len(self.points_mm)
+
+
+@dataclass(frozen=True, eq=False)
+class FusedCurve:
+    """One fused defect curve.
+
+    Attributes
+    ----------
+    class_name : str
+    polyline_mm : (k, 3) float64, module frame
+    covariances : (k, 3, 3) float64, mm^2, per vertex
+    sources : tuple of str, per vertex
+    views : tuple of str
+        Cameras whose points contributed, in name order.
+    probability : float or None
+    cad_faces : tuple of str or None
+        The CAD faces when the fusion already knows them (the baseline's one-face pieces);
+        None: found from the polyline.
+    """
+
+    class_name: str
+    polyline_mm: np.ndarray
+    covariances: np.ndarray
+    sources: tuple[str, ...]
+    views: tuple[str, ...]
+    probability: float | None = None
+    cad_faces: tuple[str, ...] | None = None
+
+    @property
+    def length_mm(self) -> float:
+        p = self.polyline_mm
+        return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+
+
+# --------------------------------------------------------------------------- clustering
+class _UnionFind:
+    def __init__(self, n: int) -> None:
+        self.parent = list(range(n))
+
+    def find(self, i: int) -> int:
+        while self.parent[i] != i:
+            self.parent[i] = self.parent[self.parent[i]]
+            i = self.parent[i]
+        return i
+
+    def union(self, i: int, j: int) -> None:
+        a, b = self.find(i), self.find(j)
+        if a != b:
+            self.parent[max(a, b)] = min(a, b)
+
+
+def cluster_point_sets(
+    sets: Sequence[PointSet],
+    links: Sequence[tuple[int, int]] = (),
+    *,
+    join_gap_mm: float = 1.5,
+) -> list[list[int]]:
+    """Group point sets that belong to one defect.
+
+    Parameters
+    ----------
+    sets : sequence of PointSet
+    links : sequence of (int, int)
+        Pairs of indices into ``sets`` known to show the same defect (cross-view
+        correspondences).
+    join_gap_mm : float
+        Sets of the same class are also joined when a free end of one lies within this
+        distance of any point of the other.
+
+    Returns
+    -------
+    list of list of int
+        Indices into ``sets``, each group sorted, groups ordered by their first index.
+    """
+    n = len(sets)
+    uf = _UnionFind(n)
+    for i, j in links:
+        if sets[i].class_name == sets[j].class_name:
+            uf.union(int(i), int(j))
+    if join_gap_mm > 0 and n > 1:
+        trees = [cKDTree(s.points_mm) if len(s) else None for s in sets]
+        for i, s in enumerate(sets):
+            if not len(s):
+                continue
+            ends = [s.points_mm[e] for e, free in zip((0, -1), s.free_ends, strict=True) if free]
+            if not ends:
+                continue
+            for j, other in enumerate(sets):
+                if j == i or other.class_name != s.class_name or trees[j] is None:
+                    continue
+                d, _ = trees[j].query(np.asarray(ends), k=1)
+                if np.min(d) <= join_gap_mm:
+                    uf.union(i, j)
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(uf.find(i), []).append(i)
+    return sorted(groups.values(), key=lambda g: g[0])
+
+
+# --------------------------------------------------------------------------- ordering
+def order_along_curve(
+    points_mm: Any, *, weights: Any | None = None, voxel_mm: float = 0.5, max_edge_mm: float = 3.0
+) -> list[np.ndarray]:
+    """Spines of a cloud of points sampled along one or more curves.
+
+    Parameters
+    ----------
+    points_mm : (n, 3) float
+    weights : (n,) float, optional
+        Weights of the points in their voxel's mean (default equal).
+    voxel_mm : float
+        Points are first pooled in cubes of this size (their weighted mean).
+    max_edge_mm : float
+        Longest edge of the spanning tree: farther pieces give separate spines.
+
+    Returns
+    -------
+    list of (k, 3) float64
+        One ordered spine per piece, longest first (a single voxel gives a (1, 3) spine).
+    """
+    p = as_points(points_mm, 3, "points_mm")
+    if len(p) == 0:
+        return []
+    w = np.ones(len(p)) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
+    if w.shape != (len(p),) or not np.all(np.isfinite(w)) or np.any(w <= 0):
+        raise ValueError(f"weights must be {len(p)} finite numbers > 0")
+    key = np.floor(p / voxel_mm).astype(np.int64)
+    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    cent = np.zeros((len(counts), 3))
+    wsum = np.zeros(len(counts))
+    np.add.at(cent, inv, w[:, None] * p)
+    np.add.at(wsum, inv, w)
+    cent /= wsum[:, None]
+    m = len(cent)
+    if m == 1:
+        return [cent]
+    pairs = cKDTree(cent).query_pairs(r=max_edge_mm, output_type="ndarray")
+    if len(pairs) == 0:
+        return [cent[i : i + 1] for i in range(m)]
+    w = np.linalg.norm(cent[pairs[:, 0]] - cent[pairs[:, 1]], axis=1) + 1e-9
+    g = coo_matrix((w, (pairs[:, 0], pairs[:, 1])), shape=(m, m)).tocsr()
+    tree = minimum_spanning_tree(g)
+    tree = tree + tree.T
+    n_comp, comp = connected_components(tree, directed=False)
+    spines = []
+    for c in range(n_comp):
+        nodes = np.flatnonzero(comp == c)
+        if len(nodes) == 1:
+            spines.append(cent[nodes])
+            continue
+        d0 = dijkstra(tree, indices=int(nodes[0]))
+        u = int(nodes[np.argmax(np.where(np.isfinite(d0[nodes]), d0[nodes], -1))])
+        du, pred = dijkstra(tree, indices=u, return_predecessors=True)
+        v = int(nodes[np.argmax(np.where(np.isfinite(du[nodes]), du[nodes], -1))])
+        path = [v]
+        while path[-1] != u:
+            path.append(int(pred[path[-1]]))
+        spine = cent[path[::-1]]
+        if len(spine) >= 3:  # take out the voxel zig-zag, keep the ends
+            sm = spine.copy()
+            sm[1:-1] = (spine[:-2] + spine[1:-1] + spine[2:]) / 3.0
+            spine = sm
+        spines.append(spine)
+    spines.sort(key=lambda s: -_length(s))
+    return spines
+
+
+def _length(p: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+
+
+def _project(points: np.ndarray, spine: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Arc-length parameter along ``spine`` and distance of each point (nearest segment).
+
+    Beyond the spine's ends the parameter continues along the end segments' direction.
+    """
+    if len(spine) == 1:
+        return np.zeros(len(points)), np.linalg.norm(points - spine[0], axis=1)
+    a, b = spine[:-1], spine[1:]
+    ab = b - a
+    L = np.linalg.norm(ab, axis=1)
+    s0 = np.r_[0.0, np.cumsum(L)][:-1]
+    best_s = np.zeros(len(points))
+    best_d = np.full(len(points), np.inf)
+    for i in range(len(a)):
+        t = ((points - a[i]) @ ab[i]) / max(L[i] ** 2, 1e-18)
+        lo = 0.0 if i > 0 else -np.inf
+        hi = 1.0 if i < len(a) - 1 else np.inf
+        tc = np.clip(t, lo, hi)
+        d = np.linalg.norm(points - (a[i] + tc[:, None] * ab[i]), axis=1)
+        better = d < best_d
+        best_d[better] = d[better]
+        best_s[better] = s0[i] + tc[better] * L[i]
+    return best_s, best_d
+
+
+# --------------------------------------------------------------------------- fusion
+def fuse_curve(
+    sets: Sequence[PointSet],
+    *,
+    weighted: bool = True,
+    step_mm: float = 0.5,
+    voxel_mm: float = 1.5,
+    max_edge_mm: float = 3.0,
+    max_offset_mm: float = 2.0,
+    smoothing_bins: float = 1.0,
+    fill_gap_mm: float = 3.0,
+    max_rounds: int = 8,
+) -> list[FusedCurve]:
+    """Fuse the point sets of one defect into ordered, resampled polylines.
+
+    Parameters
+    ----------
+    sets : sequence of PointSet
+        Same class; from one or both views.
+    weighted : bool
+        Information-weighted bin means (hybrid) or plain means (baseline).
+    step_mm : float
+        Bin size along the curve and spacing of the result.
+    voxel_mm, max_edge_mm : float
+        See :func:`order_along_curve`.
+    max_offset_mm : float
+        Points farther than this from the spine are not used for that spine.
+    smoothing_bins : float
+        1-sigma of the Gaussian smoothing, in bins (0: none).
+    fill_gap_mm : float
+        Runs of empty bins up to this length are filled by interpolation; a longer gap
+        splits the curve.
+    max_rounds : int
+        Points farther than ``max_offset_mm`` from every spine found so far are ordered
+        again, up to this many times (a branch off the main curve becomes its own curve).
+
+    Returns
+    -------
+    list of FusedCurve
+        One per spine (usually one), longest first.
+    """
+    sets = [s for s in sets if len(s)]
+    if not sets:
+        return []
+    cls = sets[0].class_name
+    P = np.vstack([s.points_mm for s in sets])
+    C = np.concatenate([s.covariances for s in sets])
+    src = np.concatenate([np.asarray(s.sources, dtype=object) for s in sets])
+    member = np.concatenate([np.full(len(s), k) for k, s in enumerate(sets)])
+    start = np.r_[0, np.cumsum([len(s) for s in sets])[:-1]]
+    probs = [s.probability for s in sets if s.probability is not None]
+    tr = np.maximum(np.trace(C, axis1=1, axis2=2), 1e-12)
+    out: list[FusedCurve] = []
+    used = np.zeros(len(P), dtype=bool)
+    w = 1.0 / tr if weighted else np.ones(len(P))
+    # Round after round: a cluster can hold a branch (two defects that touch, a side
+    # scratch) that lies off the first spine; what no spine took is ordered again.
+    for _ in range(max_rounds):
+        left = np.flatnonzero(~used)
+        if len(left) < 2:
+            break
+        spines = order_along_curve(
+            P[left], weights=w[left], voxel_mm=voxel_mm, max_edge_mm=max_edge_mm
+        )
+        progress = False
+        for spine in spines:
+            s_all, d_all = _project(P, spine)
+            near = (d_all <= max_offset_mm) & ~used
+            if near.sum() < 2:
+                continue
+            used |= near
+            progress = True
+            lo_s, hi_s = _curve_ends(s_all, near, sets, start, C, spine, weighted)
+            near &= (s_all >= lo_s - 1e-9) & (s_all <= hi_s + 1e-9)
+            idx = np.flatnonzero(near)
+            if len(idx) < 2:
+                continue
+            out += _bin_curve(
+                P[idx],
+                C[idx],
+                src[idx],
+                s_all[idx],
+                lo_s,
+                hi_s,
+                cls,
+                weighted,
+                step_mm,
+                smoothing_bins,
+                fill_gap_mm,
+                sets,
+                member[idx],
+                probs,
+            )
+        if not progress:
+            break
+    out.sort(key=lambda c: -c.length_mm)
+    return out
+
+
+def _spine_tangent(spine: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Unit tangent of the spine at arc lengths ``s`` (end segments beyond the ends)."""
+    if len(spine) < 2:
+        return np.tile([1.0, 0.0, 0.0], (len(s), 1))
+    d = np.diff(spine, axis=0)
+    L = np.linalg.norm(d, axis=1)
+    arc = np.r_[0.0, np.cumsum(L)]
+    k = np.clip(np.searchsorted(arc, s) - 1, 0, len(d) - 1)
+    return d[k] / np.maximum(L[k], 1e-12)[:, None]
+
+
+def _curve_ends(
+    s_all: np.ndarray,
+    near: np.ndarray,
+    sets: Sequence[PointSet],
+    start: np.ndarray,
+    C: np.ndarray,
+    spine: np.ndarray,
+    weighted: bool,
+) -> tuple[float, float]:
+    """Where the fused curve starts and ends along its spine.
+
+    Each chain with a free end proposes that end, with its variance along the curve.
+    Proposals much less certain than the best one (:data:`END_TRUST` times, at least
+    0.3 mm) are not trusted;
+    of the trusted ones, the outermost wins (a view that sees less of the defect, e.g.
+    part of it occluded, stops early), averaged by inverse variance with the others that
+    agree with it within 3 sigma. Without a free end, the outermost point.
+    """
+    s_in = s_all[near]
+    lo, hi = float(s_in.min()), float(s_in.max())
+    if not weighted:
+        return lo, hi
+    cands: dict[str, list[tuple[float, float]]] = {"lo": [], "hi": []}
+    for k, st in enumerate(sets):
+        g = [int(start[k]), int(start[k] + len(st) - 1)]
+        ok = [bool(st.free_ends[0] and near[g[0]]), bool(st.free_ends[1] and near[g[1]])]
+        if not any(ok):
+            continue
+        order = (0, 1) if s_all[g[0]] <= s_all[g[1]] else (1, 0)
+        for side, e in zip(("lo", "hi"), order, strict=True):
+            if not ok[e]:
+                continue
+            t = _spine_tangent(spine, s_all[g[e] : g[e] + 1])[0]
+            var = float(t @ C[g[e]] @ t)
+            cands[side].append((float(s_all[g[e]]), max(var, 1e-8)))
+    out = []
+    for side, default in (("lo", lo), ("hi", hi)):
+        c = cands[side]
+        if not c:
+            out.append(default)
+            continue
+        sig = np.sqrt([v for _, v in c])
+        trusted = [x for x, sg in zip(c, sig, strict=True) if sg <= max(END_TRUST * sig.min(), 0.3)]
+        sign = 1.0 if side == "hi" else -1.0
+        outer = max(trusted, key=lambda x: sign * x[0])
+        agree = [x for x in trusted if abs(x[0] - outer[0]) <= 3.0 * np.sqrt(x[1] + outer[1])]
+        w = np.array([1.0 / v for _, v in agree])
+        out.append(float(np.sum(w * np.array([x for x, _ in agree])) / w.sum()))
+    if out[1] <= out[0]:
+        return lo, hi
+    return out[0], out[1]
+
+
+def _bin_curve(
+    P: np.ndarray,
+    C: np.ndarray,
+    src: np.ndarray,
+    s: np.ndarray,
+    lo_s: float,
+    hi_s: float,
+    cls: str,
+    weighted: bool,
+    step: float,
+    smoothing_bins: float,
+    fill_gap_mm: float,
+    sets: Sequence[PointSet],
+    member: np.ndarray,
+    probs: list[float],
+) -> list[FusedCurve]:
+    total = hi_s - lo_s
+    nb = max(1, int(np.ceil(total / step - 1e-9)))
+    width = total / nb if total > 0 else step
+    b = np.clip(((s - lo_s) / max(width, 1e-12)).astype(int), 0, nb - 1)
+    W = np.linalg.pinv(C + 1e-10 * np.eye(3)) if weighted else np.broadcast_to(np.eye(3), C.shape)
+    tr_w = 1.0 / np.maximum(np.trace(C, axis1=1, axis2=2), 1e-12) if weighted else np.ones(len(C))
+    Wsum = np.zeros((nb, 3, 3))
+    WX = np.zeros((nb, 3))
+    np.add.at(Wsum, b, W)
+    np.add.at(WX, b, np.einsum("nij,nj->ni", W, P))
+    wsum = np.zeros(nb)
+    np.add.at(wsum, b, tr_w)
+    Cbar = np.zeros((nb, 3, 3))
+    np.add.at(Cbar, b, tr_w[:, None, None] * C)
+    sbar = np.zeros(nb)
+    np.add.at(sbar, b, tr_w * s)
+    filled = wsum > 0
+    X = np.full((nb, 3), np.nan)
+    X[filled] = np.linalg.solve(Wsum[filled], WX[filled][..., None])[..., 0]
+    Cbar[filled] /= wsum[filled, None, None]
+    sbar[filled] /= wsum[filled]
+    # Per-bin source: the one with the largest share of weight.
+    share = {name: np.zeros(nb) for name in SOURCES}
+    for name in SOURCES:
+        sel = src == name
+        if sel.any():
+            np.add.at(share[name], b[sel], tr_w[sel])
+    stack = np.stack([share[name] for name in SOURCES])
+    bin_src = np.array(SOURCES, dtype=object)[np.argmax(stack, axis=0)]
+    views_of_bin = [set() for _ in range(nb)]
+    for k, m in zip(b, member, strict=True):
+        views_of_bin[k].add(sets[m].view)
+
+    # Split at long gaps, fill short ones.
+    pieces = []
+    gap_bins = max(1, int(np.floor(fill_gap_mm / max(width, 1e-12))))
+    cur: list[int] = []
+    run = 0
+    for k in range(nb):
+        if filled[k]:
+            if cur and run > gap_bins:
+                pieces.append(cur)
+                cur = []
+            cur.append(k)
+            run = 0
+        else:
+            run += 1
+    if cur:
+        pieces.append(cur)
+    out = []
+    for piece in pieces:
+        ks = np.asarray(piece)
+        sk = sbar[ks]
+        Xk = X[ks]
+        Ck = Cbar[ks]
+        srck = bin_src[ks]
+        views = sorted(set().union(*(views_of_bin[k] for k in ks)))
+        # Ends: the extent of the points along the spine within this piece.
+        first_lo = lo_s + ks[0] * width
+        last_hi = lo_s + (ks[-1] + 1) * width
+        s_in = s[(b >= ks[0]) & (b <= ks[-1])]
+        s_lo = max(first_lo, float(s_in.min()))
+        s_hi = min(last_hi, float(s_in.max()))
+        if len(ks) >= 2:
+            t0 = Xk[1] - Xk[0]
+            t1 = Xk[-1] - Xk[-2]
+            d0 = max(sk[1] - sk[0], 1e-9)
+            d1 = max(sk[-1] - sk[-2], 1e-9)
+            start = Xk[0] + (s_lo - sk[0]) * t0 / d0
+            end = Xk[-1] + (s_hi - sk[-1]) * t1 / d1
+            Xk = np.vstack([start, Xk, end])
+            Ck = np.concatenate([Ck[:1], Ck, Ck[-1:]])
+            srck = np.r_[srck[:1], srck, srck[-1:]]
+            sk = np.r_[s_lo, sk, s_hi]
+        # Smooth the inner vertices lightly.
+        if smoothing_bins > 0 and len(Xk) > 4:
+            sm = gaussian_filter1d(Xk, smoothing_bins, axis=0, mode="nearest")
+            Xk = np.vstack([Xk[:1], sm[1:-1], Xk[-1:]])
+        poly, Cp, srcp = _resample(Xk, Ck, srck, step)
+        prob = float(np.mean(probs)) if probs else None
+        out.append(FusedCurve(cls, poly, Cp, tuple(str(v) for v in srcp), tuple(views), prob))
+    return out
+
+
+def _resample(
+    X: np.ndarray, C: np.ndarray, src: np.ndarray, step: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Resample a polyline at equal arc-length steps <= ``step``; covariances and sources
+    follow the nearest original vertex."""
+    if len(X) < 2:
+        return X.copy(), C.copy(), src.copy()
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(X, axis=0), axis=1))]
+    total = arc[-1]
+    if total <= 0:
+        return X[:1].copy(), C[:1].copy(), src[:1].copy()
+    n = max(1, int(np.ceil(total / step - 1e-9)))
+    si = np.linspace(0.0, total, n + 1)
+    poly = np.column_stack([np.interp(si, arc, X[:, d]) for d in range(3)])
+    nearest = np.clip(np.searchsorted(arc, si), 0, len(X) - 1)
+    left = np.clip(nearest - 1, 0, len(X) - 1)
+    pick = np.where(np.abs(arc[left] - si) < np.abs(arc[nearest] - si), left, nearest)
+    return poly, C[pick], src[pick]
+
+
+# --------------------------------------------------------------------------- bounds
+def curve_bound(
+    polyline_mm: Any,
+    covariances: Any,
+    *,
+    level: float = 0.95,
+    model_sigma_mm: float = 0.0,
+    scale: float = 1.0,
+) -> tuple[np.ndarray, float]:
+    """records-v1 ``sigma_mm`` per vertex and the curve's ``bound95_mm``.
+
+    Parameters
+    ----------
+    polyline_mm : (k, 3) float
+    covariances : (k, 3, 3) float
+        Per-vertex error covariance, mm^2.
+    level : float
+        Coverage of the bound (0.95).
+    model_sigma_mm : float
+        Isotropic 1-sigma added for what the first-order model leaves out (centreline
+        localisation on the mask, smoothing).
+    scale : float
+        Factor on the sigmas of the first-order model (its calibration against simulated
+        ground truth over re-drawn calibrations, docs/lifting.md).
+
+    Returns
+    -------
+    sigma_mm : (k,) float64
+        Per-axis 1-sigma of each vertex's distance from the true curve (the error
+        across the curve, :func:`~inspection.weld.lifting.uncertainty.perpendicular_sigma`).
+    bound_mm : float
+        The radius holding ``level`` of the vertices' distances from the true curve: inner
+        vertices with their error across the curve, the two end vertices with their full
+        error (beyond a curve's end the distance is to its end point).
+    """
+    p = as_points(polyline_mm, 3, "polyline_mm")
+    Cv = np.asarray(covariances, dtype=np.float64)
+    if Cv.shape != (len(p), 3, 3):
+        raise ValueError(f"covariances must have shape ({len(p)}, 3, 3), got {Cv.shape}")
+    if len(p) == 0:
+        return np.zeros(0), 0.0
+    Cv = scale**2 * Cv + (model_sigma_mm**2) * np.eye(3)
+    if len(p) == 1:
+        return np.sqrt(np.trace(Cv, axis1=1, axis2=2) / 3.0), distance_quantile(Cv, level)
+    t = np.gradient(p, axis=0)
+    Cp = perpendicular_covariance(Cv, t)
+    sigma = perpendicular_sigma(Cp)
+    mixed = Cp.copy()
+    mixed[0], mixed[-1] = Cv[0], Cv[-1]
+    return sigma, distance_quantile(mixed, level)

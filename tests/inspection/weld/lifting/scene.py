@@ -1,0 +1,86 @@
+"""A tiny synthetic dual-view scene for the lifting tests (helpers; fixtures in conftest).
+
+A box "module" (100 x 60 x 40 mm, faces ``top``, ``front``, ...) seen by two pinhole
+cameras laid out like the weld station (300 mm away, tilted 15 and 75 degrees towards the
+front, looking at the top-front edge), 480 x 360 px with a little lens distortion. Masks
+are drawn by projecting 3-D curves on the box and rasterising them with a given width.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import trimesh
+
+from inspection.weld.camera import Camera, look_at, project_points
+from inspection.weld.lifting import CadSurface
+
+BOX = np.array([100.0, 60.0, 40.0])
+AIM = np.array([50.0, 5.0, 40.0])
+SIZE = (480, 360)
+FACE_BY_NORMAL = {
+    (0, 0, 1): "top",
+    (0, 0, -1): "bottom",
+    (0, -1, 0): "front",
+    (0, 1, 0): "back",
+    (-1, 0, 0): "left",
+    (1, 0, 0): "right",
+}
+
+
+def box_surface(seams=()) -> CadSurface:
+    """The box as a CadSurface, triangles subdivided so that faces have many triangles."""
+    mesh = trimesh.creation.box(extents=BOX)
+    mesh.apply_translation(BOX / 2)
+    v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=8.0)
+    m = trimesh.Trimesh(v, f, process=False)
+    names = list(FACE_BY_NORMAL.values())
+    tf = [names.index(FACE_BY_NORMAL[tuple(int(round(c)) for c in n)]) for n in m.face_normals]
+    return CadSurface(m.vertices, m.faces, tf, names, cad_id="box", seams=seams)
+
+
+def make_camera(
+    name: str, tilt_deg: float, *, dist=(-0.04, 0.02, 0.0, 0.0, 0.0), distance=300.0
+) -> Camera:
+    tilt = np.deg2rad(tilt_deg)
+    center = AIM + distance * np.array([0.0, -np.sin(tilt), np.cos(tilt)])
+    R, t = look_at(center, AIM)
+    f = 2400.0
+    K = np.array([[f, 0.0, SIZE[0] / 2 - 0.5], [0.0, f, SIZE[1] / 2 - 0.5], [0.0, 0.0, 1.0]])
+    return Camera(name, K, np.asarray(dist, dtype=float), R, t, SIZE)
+
+
+def draw_mask(
+    camera: Camera, curves, *, width_px: int = 3, surface: CadSurface | None = None
+) -> np.ndarray:
+    """Class mask of ``curves`` (list of (class value, (k, 3) points)) seen by ``camera``.
+
+    With ``surface``, curve points hidden from the camera are not drawn.
+    """
+    w, h = camera.image_size
+    mask = np.zeros((h, w), np.uint8)
+    for value, pts in curves:
+        pts = np.asarray(pts, dtype=float)
+        seen = np.ones(len(pts), dtype=bool)
+        if surface is not None:
+            seen = surface.visible_from(pts, camera.center, tolerance_mm=0.05)
+        px = project_points(pts, camera)
+        for a, b, sa, sb in zip(px[:-1], px[1:], seen[:-1], seen[1:], strict=True):
+            if sa and sb:
+                cv2.line(
+                    mask,
+                    tuple(np.round(a).astype(int)),
+                    tuple(np.round(b).astype(int)),
+                    int(value),
+                    width_px,
+                )
+    return mask
+
+
+def edge_curve(step: float = 0.1) -> np.ndarray:
+    """A curve over the top-front edge: 12 mm on the top towards the front, 10 mm down the front."""
+    top = np.array([[46.0 + 0.1 * s, 12.0 - s, BOX[2]] for s in np.arange(0.0, 12.0 + 1e-9, step)])
+    front = np.array(
+        [[47.2 + 0.1 * s, 0.0, BOX[2] - s] for s in np.arange(step, 10.0 + 1e-9, step)]
+    )
+    return np.vstack([top, front])

@@ -1,0 +1,167 @@
+"""The weld inspector: ``linesight inspect --segmentation oracle`` on simulated weld archives."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from inspection.io.archive import Archive
+from inspection.io.images import read_png
+from linesight.cli import app
+from linesight.inspectors import InspectionContext, UnsupportedCapture
+from linesight.runner import inspect_archive
+from linesight.settings import InspectionSettings
+from linesight.simulation.weld import simulate_weld_archive
+from linesight.weld_inspector import cad_surface, inspect_weld_capture
+
+ORACLE = InspectionContext(segmentation="oracle")
+RECORD_KEYS = [
+    "schema",
+    "record_id",
+    "capture_id",
+    "part_id",
+    "station_id",
+    "kind",
+    "class",
+    "confidence",
+    "model_version",
+    "inspected_at",
+    "polyline_mm",
+    "length_mm",
+    "cad_faces",
+    "uncertainty",
+    "point_source",
+    "views",
+]
+
+
+@pytest.fixture(scope="module")
+def archive(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("weld") / "archive"
+    simulate_weld_archive(root, captures=4, seed=31, size=(324, 243))
+    return root
+
+
+@pytest.fixture(scope="module")
+def inspected(archive, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("out")
+    summary = inspect_archive(archive, out, ctx=ORACLE, jobs=1)
+    assert summary.captures == 4 and summary.errors == 0, summary.error_lines
+    return out
+
+
+def _jsonl(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def test_oracle_inspection_writes_records_v1_weld_records(archive, inspected):
+    records = _jsonl(inspected / "records.jsonl")
+    assert records, "the simulated captures hold defects"
+    for r in records:
+        assert list(r) == RECORD_KEYS
+        assert r["schema"] == "linesight.defect/1" and r["kind"] == "dual_view_weld"
+        assert r["class"] in ("scratch", "missing_weld") and r["confidence"] == 1.0
+        assert "+oracle+" in r["model_version"]
+        n = len(r["polyline_mm"])
+        assert n >= 2 and len(r["uncertainty"]["sigma_mm"]) == n and len(r["point_source"]) == n
+        assert set(r["point_source"]) <= {"triangulated", "ray_cast", "monocular"}
+        assert r["uncertainty"]["bound95_mm"] > 0 and r["length_mm"] > 0
+        assert set(r["views"]) <= {"top", "edge"} and r["cad_faces"]
+        assert r["record_id"].startswith("d-")
+    assert len({r["record_id"] for r in records}) == len(records)
+
+
+def test_one_decision_per_capture_and_masks_in_raw_pixels(archive, inspected):
+    decisions = _jsonl(inspected / "decisions.jsonl")
+    a = Archive(archive)
+    refs = list(a.capture_refs())
+    assert sorted(d["capture_id"] for d in decisions) == sorted(r.capture_id for r in refs)
+    records = _jsonl(inspected / "records.jsonl")
+    for d in decisions:
+        assert d["schema"] == "linesight.decision/1" and d["decision"] in ("OK", "NOK")
+        assert d["n_defects"] == sum(r["capture_id"] == d["capture_id"] for r in records)
+        if any(
+            r["class"] == "missing_weld" and r["capture_id"] == d["capture_id"] for r in records
+        ):
+            assert d["decision"] == "NOK"
+    for ref in refs:
+        cap = a.open_capture(ref)
+        for cam in cap.cameras:
+            mask = read_png(
+                inspected / "masks" / ref.capture_id / f"{cam}.png", channels=1, size=(324, 243)
+            )
+            assert np.array_equal(mask, a.label_mask(cap, cam))
+
+
+def test_same_input_same_records(archive, inspected, tmp_path):
+    inspect_archive(archive, tmp_path, ctx=ORACLE, jobs=1)
+    assert (tmp_path / "records.jsonl").read_bytes() == (inspected / "records.jsonl").read_bytes()
+
+
+def test_cli_inspect_then_evaluate(archive, tmp_path):
+    out = tmp_path / "out"
+    runner = CliRunner()
+    res = runner.invoke(
+        app, ["inspect", str(archive), "--out", str(out), "--segmentation", "oracle", "--jobs", "1"]
+    )
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["evaluate", str(archive), str(out)])
+    assert res.exit_code == 0, res.output
+    report = json.loads((out / "evaluation" / "evaluation.json").read_text())
+    w3 = report["weld_3d"]
+    assert w3["n_truths"] > 0 and w3["recall"] >= 0.5
+    assert w3["point_error_mean_mm"] < 1.5
+
+
+def test_model_segmentation_reports_every_capture_with_a_clear_reason(archive, tmp_path):
+    summary = inspect_archive(
+        archive, tmp_path, ctx=InspectionContext(segmentation="model"), jobs=1
+    )
+    assert summary.inspected == 0 and summary.errors == 4
+    for e in _jsonl(tmp_path / "errors.jsonl"):
+        assert "--segmentation oracle" in e["error"] and e["path"].startswith("captures/")
+
+
+def test_baseline_from_the_settings(archive, tmp_path):
+    ctx = InspectionContext(
+        settings=InspectionSettings(weld={"lifting": "baseline"}), segmentation="oracle"
+    )
+    summary = inspect_archive(archive, tmp_path, ctx=ctx, jobs=1)
+    assert summary.errors == 0
+    for r in _jsonl(tmp_path / "records.jsonl"):
+        assert set(r["point_source"]) == {"triangulated"} and len(r["cad_faces"]) == 1
+    bad = InspectionContext(
+        settings=InspectionSettings(weld={"lifting": "magic"}), segmentation="oracle"
+    )
+    summary = inspect_archive(archive, tmp_path / "bad", ctx=bad, jobs=1)
+    assert (
+        summary.errors == 4 and "unknown lifting method 'magic'" in summary.error_lines[0]["error"]
+    )
+
+
+def test_tiny_box_station_and_unlabelled_captures(weld_archive):
+    a = Archive(weld_archive.root)
+    labelled, unlabelled = (a.open_capture(r) for r in a.capture_refs())
+    out = inspect_weld_capture(labelled, a, ORACLE)  # 32 x 24 px masks with 1-px lines
+    assert out.decision is not None and out.error is None
+    assert set(out.masks) == {"top", "edge"} and out.masks["top"].shape == (24, 32)
+    with pytest.raises(UnsupportedCapture, match="no ground-truth mask for camera 'top'"):
+        inspect_weld_capture(unlabelled, a, ORACLE)
+    # The CAD's ray scene is built once per process.
+    assert cad_surface(labelled) is cad_surface(unlabelled)
+
+
+def test_empty_masks_give_an_ok_decision(weld_archive, tmp_path):
+    a = Archive(weld_archive.root)
+    cap = a.open_capture(next(iter(a.capture_refs())))
+    folder = weld_archive.label_dir(weld_archive.captures[0])
+    for cam in cap.cameras:
+        from inspection.io.writer import write_png
+
+        write_png(folder / f"{cam}_mask.png", np.zeros((24, 32), np.uint8))
+    out = inspect_weld_capture(cap, a, ORACLE)
+    assert out.records == [] and out.decision["decision"] == "OK" and out.decision["n_defects"] == 0
