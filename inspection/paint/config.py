@@ -1,0 +1,402 @@
+"""Configuration of the paint inspection core: every threshold, with documented defaults.
+
+Pixel-valued settings are in pixels of the analysed images (the segment images as stored,
+or binned by ``binning``); the defaults are tuned for the station's usual 1024x768 images
+(about 0.22 mm per pixel, the paper's 2048x1536 camera binned 2x). For full-resolution
+2048x1536 images set ``binning=2`` (the same physical scales for a quarter of the work) or
+use :meth:`PaintConfig.scaled` with ``2.0`` (the same scales on the full grid).
+
+Per-segment tuning (the paper's hard segments 8-10) and optional per-colour tuning are
+mappings of field overrides, applied by :meth:`PaintConfig.for_segment` and
+:meth:`PaintConfig.for_colour`. The configuration is plain data: :meth:`to_dict` gives a
+JSON/TOML-able dict and :meth:`from_dict` reads one back, rejecting unknown keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+__all__ = ["PaintConfig"]
+
+_OVERRIDE_FIELDS = ("segment_overrides", "colour_overrides")
+# Fields measured in pixels: what ``PaintConfig.scaled`` multiplies.
+_PIXEL_LENGTH_FIELDS = (
+    "fringe_smooth_px",
+    "min_background_sigma_px",
+    "fringe_erode_px",
+    "background_sigma_px",
+    "fuse_px",
+    "hough_min_length_px",
+    "hough_max_gap_px",
+    "curvature_window_px",
+    "edge_margin_px",
+    "max_extent_px",
+)
+_PIXEL_AREA_FIELDS = ("min_area_px", "max_area_px", "curved_min_area_px")
+_PIXEL_STEP_FIELDS = ("coarse_step_px", "curvature_step_px")
+
+
+@dataclass(frozen=True)
+class PaintConfig:
+    """Every setting of the paint core. Units are given per field.
+
+    Phase measurement
+
+    binning : int, default 1
+        Average the images over ``binning`` x ``binning`` blocks first, as a binning camera
+        does; every pixel setting then refers to the binned images (results are always in
+        the pixels of the original images). ``binning=2`` runs the 1024x768 defaults on
+        2048x1536 images at the same physical scales, for a quarter of the work.
+    ambient_drift : bool, default False
+        Fit a linear drift of the ambient light over the capture sequence in the
+        least-squares fringe fit (needs 4 or more shifts), so slow stray-light change
+        between frames does not leak into the phase.
+
+    Coarse maps
+
+    coarse_step_px : int, default 8
+        Grid step (px, a power of two) of the coarse maps: fringe region, curvature,
+        regions of interest.
+
+    Fringe-region segmentation (paper section 3.2)
+
+    min_modulation : float, default 0.02
+        Absolute modulation floor, as a fraction of the images' full scale (255 or 65535).
+    rel_modulation : float, default 0.05
+        Relative modulation floor, as a fraction of the segment's 95th-percentile modulation.
+    saturation_level : float, default 0.995
+        A pixel is saturated where any frame reaches this fraction of full scale.
+    max_saturated_fraction : float, default 0.02
+        Coarse cells with a larger share of saturated pixels are not fringe region.
+    fringe_smooth_px : float, default 6.0
+        Gaussian sigma (px) smoothing the thresholded modulation mask.
+    fringe_erode_px : float, default 6.0
+        Erosion radius (px) removing the uneven rim of the fringe region.
+    min_fringe_area_fraction : float, default 0.01
+        Fringe-region blobs smaller than this fraction of the image are dropped.
+    min_fringe_period_px : float, default 3.0
+        Where the local fringe period (from the smooth phase derivative) is shorter, the
+        fringes are too dense to measure (2 px is the sampling limit) and the area is not
+        searched. A limit of the pixel grid, so :meth:`scaled` leaves it alone.
+
+    Defect pool (paper section 3.3)
+
+    background_sigma_px : float, default 32.0
+        Gaussian sigma (px) of the smooth background removed from the phase derivative at
+        the coarsest detection level (a robust, mask-normalised local linear fit); it must
+        be well above the largest defect radius. Each finer level halves it.
+    min_background_sigma_px : float, default 8.0
+        The smallest background sigma (px) of the finest levels.
+    detection_levels : tuple of int, default (0, 1, 2)
+        Pyramid levels searched for departures from the background; level k averages
+        2**k x 2**k pixels (finest level 0 finds sharp small defects, coarser levels faint
+        broad ones).
+    threshold_sigma : float, default 7.0
+        A pool member needs a departure of at least this many noise sigmas at one level.
+        Noise is estimated per segment and level, and scales as 1 / modulation per pixel.
+    hysteresis_ratio : float, default 0.5
+        A pool member extends over connected pixels above ``hysteresis_ratio`` times its
+        threshold.
+
+    Size / noise filter
+
+    min_area_px : int, default 2
+        Pool members with fewer pixels are noise.
+    max_extent_px : float, default 60.0
+        Pool members whose footprint's bounding-box diagonal is longer are the part's shape
+        (a stretch of feature line or rolled edge), not defects: defects are at most
+        about 6 mm (27 px) across.
+    max_area_px : int, default 400
+        Pool members with more pixels are the part's shape (feature lines, rolled edges
+        the background cannot follow), not defects: the largest defects (about 6 mm, 27 px
+        across at 0.22 mm/px) have footprints of a few hundred pixels.
+
+    Surface-curvature filter (Canny + Hough on the fringe lines)
+
+    curvature_filter : bool, default True
+    curvature_step_px : int, default 4
+        Largest decimation (px) of the wrapped phase on which fringe lines are detected
+        (smaller where the segment's densest fringes need it: at least 6 samples per
+        fringe period are kept).
+    hough_threshold : int, default 10
+        Votes a Hough line needs (``cv2.HoughLinesP`` accumulator threshold).
+    hough_min_length_px : float, default 12.0
+        Shortest fringe-line segment (px).
+    hough_max_gap_px : float, default 4.0
+        Largest gap (px) bridged inside one line segment.
+    curvature_window_px : float, default 48.0
+        Window (px) over which the angle spread of the fringe lines is measured.
+    curvature_angle_std_rad : float, default 0.15
+        Angular standard deviation (rad) of the fringe lines above which a region is curved.
+    curved_threshold_factor : float, default 1.6
+        In curved regions the pool threshold is multiplied by this factor (``inf`` removes
+        every pool member there, as the paper does).
+    curved_min_area_px : int, default 6
+        In curved regions pool members need at least this many pixels.
+
+    Edge filter
+
+    edge_filter : bool, default True
+    edge_margin_px : float, default 6.0
+        Band (px) along the fringe-region boundary and the image border.
+    edge_max_fraction : float, default 0.5
+        A pool member whose Canny edge pixels lie more than this fraction inside the band
+        hugs the boundary: an edge artefact.
+
+    Attributes
+
+    fuse_px : int, default 4
+        Radius (px) of the dilation that fuses close-by detections into one defect.
+    footprint_fraction : float, default 0.25
+        Area, bounding box and centroid are measured on the pixels whose departure is at
+        least this fraction of the defect's peak (so size does not grow with contrast).
+
+    Merging segments on the part
+
+    merge_radius_mm : float, default 2.0
+        Detections of different segments closer than this (mm, plus half the smaller
+        detection's extent) on the part are one defect.
+
+    Overrides
+
+    segment_overrides : mapping of int to mapping of str to value
+        Field overrides for single segments, e.g. ``{9: {"threshold_sigma": 6.5}}``.
+    colour_overrides : mapping of str to mapping of str to value
+        Field overrides for a part colour (archive-v1 ``part.colour``, free text, matched
+        case-insensitively), e.g. ``{"white": {"threshold_sigma": 6.0}}``.
+    """
+
+    binning: int = 1
+    ambient_drift: bool = False
+    coarse_step_px: int = 8
+    min_modulation: float = 0.02
+    rel_modulation: float = 0.05
+    saturation_level: float = 0.995
+    max_saturated_fraction: float = 0.02
+    fringe_smooth_px: float = 6.0
+    fringe_erode_px: float = 6.0
+    min_fringe_area_fraction: float = 0.01
+    min_fringe_period_px: float = 3.0
+    background_sigma_px: float = 32.0
+    min_background_sigma_px: float = 8.0
+    detection_levels: tuple[int, ...] = (0, 1, 2)
+    threshold_sigma: float = 7.0
+    hysteresis_ratio: float = 0.5
+    min_area_px: int = 2
+    max_area_px: int = 400
+    max_extent_px: float = 60.0
+    curvature_filter: bool = True
+    curvature_step_px: int = 4
+    hough_threshold: int = 10
+    hough_min_length_px: float = 12.0
+    hough_max_gap_px: float = 4.0
+    curvature_window_px: float = 48.0
+    curvature_angle_std_rad: float = 0.15
+    curved_threshold_factor: float = 1.6
+    curved_min_area_px: int = 6
+    edge_filter: bool = True
+    edge_margin_px: float = 6.0
+    edge_max_fraction: float = 0.5
+    fuse_px: int = 4
+    footprint_fraction: float = 0.25
+    merge_radius_mm: float = 2.0
+    segment_overrides: Mapping[int, Mapping[str, Any]] = field(default_factory=dict)
+    colour_overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "detection_levels", tuple(int(v) for v in self.detection_levels))
+        seg: dict[int, dict[str, Any]] = {}
+        for key, over in dict(self.segment_overrides).items():
+            try:
+                number = int(key)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"segment_overrides: key {key!r} is not a segment number"
+                ) from None
+            seg[number] = _checked_overrides(over, f"segment_overrides[{number}]")
+        col = {
+            str(k).strip().lower(): _checked_overrides(v, f"colour_overrides[{k!r}]")
+            for k, v in dict(self.colour_overrides).items()
+        }
+        object.__setattr__(self, "segment_overrides", seg)
+        object.__setattr__(self, "colour_overrides", col)
+        self._check_values()
+
+    def _check_values(self) -> None:
+        def need(ok: bool, name: str, what: str) -> None:
+            if not ok:
+                raise ValueError(f"{name}: {what}, got {getattr(self, name)!r}")
+
+        for name in ("binning", "coarse_step_px", "curvature_step_px"):
+            need(int(getattr(self, name)) >= 1, name, "must be an integer >= 1")
+        step = int(self.coarse_step_px)
+        need(step & (step - 1) == 0, "coarse_step_px", "must be a power of two")
+        for name in (
+            "min_modulation",
+            "rel_modulation",
+            "saturation_level",
+            "max_saturated_fraction",
+            "min_fringe_area_fraction",
+            "edge_max_fraction",
+            "footprint_fraction",
+        ):
+            need(0.0 <= getattr(self, name) <= 1.0, name, "must lie in [0, 1]")
+        for name in (
+            "fringe_smooth_px",
+            "fringe_erode_px",
+            "edge_margin_px",
+            "hough_max_gap_px",
+            "fuse_px",
+            "min_area_px",
+            "max_area_px",
+            "max_extent_px",
+            "curved_min_area_px",
+            "merge_radius_mm",
+        ):
+            need(getattr(self, name) >= 0, name, "must be >= 0")
+        for name in (
+            "background_sigma_px",
+            "min_background_sigma_px",
+            "threshold_sigma",
+            "curvature_window_px",
+            "curvature_angle_std_rad",
+            "hough_min_length_px",
+            "hough_threshold",
+        ):
+            need(getattr(self, name) > 0, name, "must be > 0")
+        need(0.0 < self.hysteresis_ratio <= 1.0, "hysteresis_ratio", "must lie in (0, 1]")
+        need(
+            self.curved_threshold_factor >= 1.0, "curved_threshold_factor", "must be >= 1 (or inf)"
+        )
+        need(
+            len(self.detection_levels) > 0 and all(0 <= v <= 6 for v in self.detection_levels),
+            "detection_levels",
+            "must be a non-empty list of pyramid levels between 0 and 6",
+        )
+
+    # -- overrides ----------------------------------------------------------------------
+
+    def for_segment(self, segment: int) -> PaintConfig:
+        """The configuration for one segment: this one with that segment's overrides applied.
+
+        The result carries no segment overrides any more (they have been applied); colour
+        overrides are kept, so ``cfg.for_colour(c).for_segment(s)`` and
+        ``cfg.for_segment(s).for_colour(c)`` both work (the later call wins on conflicts).
+        """
+        over = self.segment_overrides.get(int(segment), {})
+        return dataclasses.replace(self, **over, segment_overrides={})
+
+    def for_colour(self, colour: str) -> PaintConfig:
+        """The configuration for a part colour (case-insensitive); see :meth:`for_segment`."""
+        over = self.colour_overrides.get(str(colour).strip().lower(), {})
+        return dataclasses.replace(self, **over, colour_overrides={})
+
+    def scaled(self, factor: float) -> PaintConfig:
+        """The same detector for images ``factor`` times larger (e.g. 2.0 for 2048x1536).
+
+        Multiplies every pixel length by ``factor``, every pixel area by ``factor ** 2``,
+        grid steps by ``factor`` (rounded, at least 1) and shifts the detection levels by
+        ``log2(factor)`` levels when that is a whole number, so the physical scales searched
+        stay the same. Overrides are scaled too.
+        """
+        if not (factor > 0 and math.isfinite(factor)):
+            raise ValueError(f"factor: must be a positive number, got {factor!r}")
+        return PaintConfig.from_dict(_scaled_dict(self.to_dict(), factor))
+
+    # -- plain data ---------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """All fields as JSON/TOML-able plain data (segment keys become strings)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "segment_overrides":
+                v = {str(k): _plain(dict(o)) for k, o in sorted(v.items())}
+            elif f.name == "colour_overrides":
+                v = {k: _plain(dict(o)) for k, o in sorted(v.items())}
+            else:
+                v = _plain(v)
+            out[f.name] = v
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> PaintConfig:
+        """Build a configuration from plain data; missing keys take their defaults.
+
+        Raises
+        ------
+        ValueError
+            An unknown key (the message lists the valid keys) or an invalid value.
+        """
+        if not isinstance(d, Mapping):
+            raise ValueError(
+                f"paint config: expected a mapping of settings, got {type(d).__name__}"
+            )
+        valid = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - valid)
+        if unknown:
+            raise ValueError(
+                f"paint config: unknown key(s) {unknown}; valid keys are: {', '.join(sorted(valid))}"
+            )
+        return cls(**{k: (tuple(v) if k == "detection_levels" else v) for k, v in d.items()})
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, float) and math.isinf(v):
+        return v  # JSON writers spell it Infinity; TOML as inf
+    return v
+
+
+def _checked_overrides(over: Any, where: str) -> dict[str, Any]:
+    if not isinstance(over, Mapping):
+        raise ValueError(
+            f"{where}: expected a mapping of field overrides, got {type(over).__name__}"
+        )
+    valid = {f.name for f in fields(PaintConfig)} - set(_OVERRIDE_FIELDS)
+    unknown = sorted(set(over) - valid)
+    if unknown:
+        raise ValueError(
+            f"{where}: unknown key(s) {unknown}; valid keys are: {', '.join(sorted(valid))}"
+        )
+    out = dict(over)
+    if "detection_levels" in out:
+        out["detection_levels"] = tuple(out["detection_levels"])
+    return out
+
+
+def _scaled_fields(d: dict[str, Any], factor: float) -> dict[str, Any]:
+    out = dict(d)
+    for k in _PIXEL_LENGTH_FIELDS:
+        if k in out:
+            out[k] = type(out[k])(out[k] * factor) if isinstance(out[k], int) else out[k] * factor
+    for k in _PIXEL_AREA_FIELDS:
+        if k in out:
+            out[k] = max(1, round(out[k] * factor * factor))
+    for k in _PIXEL_STEP_FIELDS:
+        if k in out:
+            out[k] = max(1, round(out[k] * factor))
+    shift = math.log2(factor)
+    if "detection_levels" in out and abs(shift - round(shift)) < 1e-9:
+        out["detection_levels"] = sorted(
+            {max(0, v + round(shift)) for v in out["detection_levels"]}
+        )
+    return out
+
+
+def _scaled_dict(d: dict[str, Any], factor: float) -> dict[str, Any]:
+    out = _scaled_fields(d, factor)
+    out["segment_overrides"] = {
+        k: _scaled_fields(v, factor) for k, v in d["segment_overrides"].items()
+    }
+    out["colour_overrides"] = {
+        k: _scaled_fields(v, factor) for k, v in d["colour_overrides"].items()
+    }
+    return out

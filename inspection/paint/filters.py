@@ -1,0 +1,249 @@
+"""The false-defect filters of the paint paper (section 3.3, Figs. 5-6).
+
+* Size / noise filter: pool members below a size criterion are noise
+  (:func:`passes_size_filter`).
+* Surface-curvature filter: the fringe lines are found with Canny edge detection and a
+  probabilistic Hough transform; where the angles of neighbouring lines vary strongly the
+  surface is strongly curved, the fringes are distorted, and pool members there must pass a
+  stricter rule (:func:`curved_regions`).
+* Edge filter: pool members hugging the fringe-region boundary or the image border (the
+  artefacts the paper attributes to its windowed DFT at region edges) are removed, by the
+  share of the member's footprint near the boundary (:func:`is_edge_artefact`).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from inspection.paint._validate import check_image, check_same_shape
+
+__all__ = ["curved_regions", "fringe_line_angle_spread", "passes_size_filter", "is_edge_artefact"]
+
+TWO_PI = 2.0 * np.pi
+# Canny thresholds on the 8-bit wrapped phase (0..255 over one period, Sobel 3x3, L1
+# gradient). A fringe line of constant phase is where the wrapped phase jumps from 255 to 0:
+# a gradient of about 4 * 255 = 1020, while the phase ramp between lines gives 8 * 255 / P
+# for a fringe period of P pixels (408 at P = 5). The thresholds keep the jumps only.
+_WRAP_CANNY_LOW = 600
+_WRAP_CANNY_HIGH = 850
+
+
+def fringe_line_angle_spread(
+    phase: np.ndarray,
+    mask: np.ndarray,
+    *,
+    hough_threshold: int = 10,
+    min_length_px: float = 6.0,
+    max_gap_px: float = 2.0,
+    window_px: float = 24.0,
+    out_factor: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Local angular spread of the fringe lines, from Canny edges and a Hough transform.
+
+    Fringe lines (iso-phase lines) are the jumps of the wrapped phase; Canny finds them and
+    ``cv2.HoughLinesP`` turns them into straight segments. Each segment's orientation
+    ``theta`` (undirected, so as the doubled-angle vector ``(cos 2 theta, sin 2 theta)``) is
+    drawn into accumulator maps that are box-averaged over ``window_px``; the mean resultant
+    length ``R`` of the doubled angles gives the circular standard deviation
+    ``sqrt(-2 ln R) / 2`` of the line angles.
+
+    Parameters
+    ----------
+    phase : ndarray of shape (h, w), float
+        Wrapped phase (rad), at any resolution; pixel lengths are in pixels of this grid.
+    mask : ndarray of shape (h, w), bool
+        Fringe region; edges outside it are ignored.
+    hough_threshold, min_length_px, max_gap_px
+        ``cv2.HoughLinesP`` accumulator threshold, shortest segment and largest gap.
+    window_px : float
+        Side of the averaging window.
+    out_factor : int
+        The accumulators and results are on a grid ``out_factor`` times coarser than the
+        input (curvature is low-frequency; only the lines need the finer grid).
+
+    Returns
+    -------
+    spread : ndarray of shape (h // out_factor, w // out_factor), float32
+        Angular standard deviation (rad) of the lines near each cell; 0 where no line.
+    support : ndarray of shape (h // out_factor, w // out_factor), float32
+        Line pixels (of the input grid) per fringe-region pixel of the window.
+    """
+    phase = check_image(phase, "phase")
+    m = check_image(np.asarray(mask), "mask").astype(np.uint8)
+    check_same_shape([phase, m], ["phase", "mask"])
+    p = np.asarray(phase, np.float32)
+    lo, hi, _, _ = cv2.minMaxLoc(p)
+    if lo < 0.0 or hi > TWO_PI + 1e-3:  # cv2.phase may return 2 pi itself (float32)
+        p = np.mod(p, np.float32(TWO_PI))
+    u8 = cv2.convertScaleAbs(p, alpha=255.0 / TWO_PI)
+    edges = cv2.Canny(u8, _WRAP_CANNY_LOW, _WRAP_CANNY_HIGH)
+    inner = cv2.erode(m, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    cv2.bitwise_and(edges, inner * np.uint8(255), dst=edges)
+    lines = cv2.HoughLinesP(
+        edges,
+        rho=1,
+        theta=np.pi / 45,  # 4 degree bins: quantisation std 0.02 rad << angle_std_rad
+        threshold=int(hough_threshold),
+        minLineLength=float(min_length_px),
+        maxLineGap=float(max_gap_px),
+    )
+    f = max(1, int(out_factor))
+    h, w = p.shape
+    shape = (max(1, h // f), max(1, w // f))
+    cos_acc = np.zeros(shape, np.float32)
+    sin_acc = np.zeros(shape, np.float32)
+    count = np.zeros(shape, np.float32)
+    if lines is not None:
+        seg = np.asarray(lines, np.float64).reshape(-1, 4)
+        dx, dy = seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]
+        theta2 = 2.0 * np.arctan2(dy, dx)
+        length = np.hypot(dx, dy) + 1.0
+        # Rasterise every segment onto the output grid: samples every half cell along it,
+        # each carrying its share of the segment's length in input pixels.
+        n = np.maximum(2, np.ceil(2.0 * length / f).astype(np.int64) + 1)
+        idx = np.repeat(np.arange(seg.shape[0]), n)
+        t = (np.arange(idx.size) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n - 1, n)
+        x = (seg[idx, 0] + t * dx[idx] + 0.5) / f
+        y = (seg[idx, 1] + t * dy[idx] + 0.5) / f
+        cell = np.clip(y.astype(np.int64), 0, shape[0] - 1) * shape[1] + np.clip(
+            x.astype(np.int64), 0, shape[1] - 1
+        )
+        wts = (length / n)[idx]
+        size = shape[0] * shape[1]
+        count = np.bincount(cell, wts, size).reshape(shape).astype(np.float32)
+        cos_acc = (
+            np.bincount(cell, wts * np.cos(theta2)[idx], size).reshape(shape).astype(np.float32)
+        )
+        sin_acc = (
+            np.bincount(cell, wts * np.sin(theta2)[idx], size).reshape(shape).astype(np.float32)
+        )
+    k = max(1, int(round(window_px / f)))
+    cs = cv2.blur(cos_acc, (k, k), borderType=cv2.BORDER_CONSTANT)
+    sn = cv2.blur(sin_acc, (k, k), borderType=cv2.BORDER_CONSTANT)
+    density = cv2.blur(count, (k, k), borderType=cv2.BORDER_CONSTANT)
+    inside_c = cv2.resize(m.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+    inside = cv2.blur(inside_c, (k, k), borderType=cv2.BORDER_CONSTANT) * float(f * f)
+    # line pixels per fringe-region pixel of the window (fair near the region boundary)
+    support = density / np.maximum(inside, 1e-3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(density > 0, np.hypot(cs, sn) / np.maximum(density, 1e-12), 1.0)
+        spread = 0.5 * np.sqrt(-2.0 * np.log(np.clip(r, 1e-6, 1.0)))
+    return spread.astype(np.float32), support.astype(np.float32)
+
+
+def curved_regions(
+    phase: np.ndarray,
+    mask: np.ndarray,
+    *,
+    hough_threshold: int = 10,
+    min_length_px: float = 6.0,
+    max_gap_px: float = 2.0,
+    window_px: float = 24.0,
+    angle_std_rad: float = 0.15,
+    min_relative_support: float = 0.25,
+    out_factor: int = 1,
+    expected_support: np.ndarray | None = None,
+) -> np.ndarray:
+    """Strongly curved parts of the fringe region: where the fringe-line angles vary.
+
+    A region is curved where the detected fringe lines change direction strongly (angular
+    standard deviation above ``angle_std_rad``), and also where the fringes are so
+    distorted that hardly any straight line segment is found in them (line support below
+    ``min_relative_support`` times the support expected for straight fringes, or times the
+    median support when no expectation is given).
+
+    Parameters
+    ----------
+    phase, mask, hough_threshold, min_length_px, max_gap_px, window_px, out_factor
+        See :func:`fringe_line_angle_spread`.
+    angle_std_rad : float
+        Angular standard deviation (rad) above which a region is curved.
+    min_relative_support : float
+        Relative line support below which the fringes count as too distorted for lines.
+    expected_support : ndarray of shape (h // out_factor, w // out_factor), optional
+        Line pixels per fringe pixel that straight fringes would give: one per fringe
+        period, ``|d phi / d axis| / (2 pi)`` per pixel of the input grid.
+
+    Returns
+    -------
+    ndarray of shape (h // out_factor, w // out_factor), bool
+        True where the surface is strongly curved (inside the fringe region only).
+    """
+    spread, support = fringe_line_angle_spread(
+        phase,
+        mask,
+        hough_threshold=hough_threshold,
+        min_length_px=min_length_px,
+        max_gap_px=max_gap_px,
+        window_px=window_px,
+        out_factor=out_factor,
+    )
+    m = np.asarray(mask, np.float32)
+    inside = cv2.resize(m, (spread.shape[1], spread.shape[0]), interpolation=cv2.INTER_AREA) > 0.5
+    if expected_support is None:
+        typical = float(np.median(support[inside])) if inside.any() else 0.0
+        sparse = support < min_relative_support * typical
+    else:
+        check_same_shape([support, expected_support], ["line support", "expected_support"])
+        sparse = support < min_relative_support * np.asarray(expected_support, np.float32)
+    varied = (spread > angle_std_rad) & ~sparse
+    return (varied | sparse) & inside
+
+
+def passes_size_filter(
+    area_px: int,
+    min_area_px: int,
+    max_area_px: float = np.inf,
+    *,
+    extent_px: float = 0.0,
+    max_extent_px: float = np.inf,
+) -> bool:
+    """Size / noise filter: a defect has between ``min_area_px`` and ``max_area_px`` pixels
+    and is at most ``max_extent_px`` across (``extent_px``: its bounding-box diagonal).
+
+    Below the minimum it is noise (the paper's size criterion); above the maxima it is
+    the part's own shape that the background did not follow (a stretch of feature line or
+    rolled edge), not a defect.
+    """
+    return int(min_area_px) <= int(area_px) <= max_area_px and extent_px <= max_extent_px
+
+
+def is_edge_artefact(
+    footprint: np.ndarray,
+    boundary_distance_px: np.ndarray,
+    *,
+    margin_px: float,
+    max_fraction: float,
+) -> bool:
+    """Edge filter: does a pool member hug the fringe-region boundary?
+
+    A real defect lies inside the fringe region; the artefacts of region edges (the
+    paper's WDFT edge effects, rolled part edges, cut-outs) run along the boundary. When
+    more than ``max_fraction`` of the member's footprint lies within ``margin_px`` of the
+    boundary, the member hugs it and is an edge artefact.
+
+    The paper also uses the Canny edges of the pool here; on the tuning data the member's
+    Canny outline added nothing to its footprint (true defects had none of their footprint
+    in a 6 px band, edge artefacts nearly all of it), so the footprint alone is tested.
+
+    Parameters
+    ----------
+    footprint : ndarray of shape (h, w), bool
+        The member's footprint pixels (a window around the member).
+    boundary_distance_px : ndarray of shape (h, w), float
+        Distance to the nearest non-fringe pixel or the image border (px).
+    margin_px : float
+        Width of the boundary band (px).
+    max_fraction : float
+        Largest share of footprint pixels inside the band for a real defect.
+
+    Returns
+    -------
+    bool
+    """
+    check_same_shape([footprint, boundary_distance_px], ["footprint", "boundary_distance_px"])
+    if not footprint.any():
+        return False
+    in_band = float(np.mean(boundary_distance_px[footprint] < margin_px))
+    return in_band > max_fraction
