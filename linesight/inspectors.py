@@ -98,17 +98,20 @@ def inspect_paint(capture, archive, ctx: InspectionContext) -> CaptureOutcome:
     inspected_at = format_timestamp(ctx.inspected_at or meta.captured_at)
     detections: dict[int, list] = {}
     affines: dict[int, np.ndarray] = {}
+    colour_cfg = cfg.for_colour(meta.part.colour) if meta.part.colour else cfg
     for seg in meta.segments:
         images = capture.segment_images(seg.segment)
+        affine = np.asarray(seg.pixel_to_part_mm, dtype=np.float64)
+        mm_per_px = float(np.sqrt(abs(np.linalg.det(affine[:, :2]))))
         result = inspect_segment(
             images,
             meta.pattern.phase_shifts_rad,
             meta.pattern.axis,
-            cfg.for_segment(seg.segment),
+            colour_cfg.for_segment(seg.segment).for_pixel_size(mm_per_px, images[0].shape[::-1]),
             keep_maps=ctx.overlays_dir is not None,
         )
         detections[seg.segment] = list(result.defects)
-        affines[seg.segment] = np.asarray(seg.pixel_to_part_mm, dtype=np.float64)
+        affines[seg.segment] = affine
         if ctx.overlays_dir is not None:
             _write_paint_overlays(ctx.overlays_dir / meta.capture_id, seg.segment, images, result)
     part_defects = merge_part_defects(detections, affines, cfg)

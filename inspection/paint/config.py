@@ -51,6 +51,12 @@ class PaintConfig:
         does; every pixel setting then refers to the binned images (results are always in
         the pixels of the original images). ``binning=2`` runs the 1024x768 defaults on
         2048x1536 images at the same physical scales, for a quarter of the work.
+    auto_binning : bool, default True
+        Let :meth:`for_pixel_size` choose ``binning`` from a segment's pixel size (from its
+        ``pixel_to_part_mm``), so the pixel settings keep their physical meaning whatever
+        the camera resolution. Ignored when ``binning`` is set above 1.
+    reference_mm_per_px : float, default 0.22
+        The pixel size (mm on the part) the pixel settings are tuned for.
     ambient_drift : bool, default False
         Fit a linear drift of the ambient light over the capture sequence in the
         least-squares fringe fit (needs 4 or more shifts), so slow stray-light change
@@ -171,6 +177,8 @@ class PaintConfig:
     """
 
     binning: int = 1
+    auto_binning: bool = True
+    reference_mm_per_px: float = 0.22
     ambient_drift: bool = False
     coarse_step_px: int = 8
     min_modulation: float = 0.02
@@ -264,6 +272,7 @@ class PaintConfig:
             "threshold_sigma",
             "curvature_window_px",
             "curvature_angle_std_rad",
+            "reference_mm_per_px",
             "hough_min_length_px",
             "hough_threshold",
         ):
@@ -294,6 +303,27 @@ class PaintConfig:
         """The configuration for a part colour (case-insensitive); see :meth:`for_segment`."""
         over = self.colour_overrides.get(str(colour).strip().lower(), {})
         return dataclasses.replace(self, **over, colour_overrides={})
+
+    def for_pixel_size(
+        self, mm_per_px: float, image_size: tuple[int, int] | None = None
+    ) -> PaintConfig:
+        """The configuration for images of ``mm_per_px`` (mm of part surface per pixel).
+
+        With ``auto_binning`` (and ``binning`` left at 1), images finer than the reference
+        pixel size by a factor of 1.5 or more are binned by that factor, rounded (2048x1536
+        images of the paper's camera: 0.11 mm/px -> ``binning=2``), as long as the binned
+        image keeps at least 128 px on its short side (``image_size`` = (width, height),
+        when known). Coarser images are analysed as they are.
+        """
+        if not (mm_per_px > 0 and math.isfinite(mm_per_px)):
+            raise ValueError(f"mm_per_px: must be a positive number, got {mm_per_px!r}")
+        ratio = self.reference_mm_per_px / float(mm_per_px)
+        if not self.auto_binning or self.binning != 1 or ratio < 1.5:
+            return self
+        binning = int(round(ratio))
+        if image_size is not None:
+            binning = min(binning, max(1, min(int(v) for v in image_size) // 128))
+        return self if binning == 1 else dataclasses.replace(self, binning=binning)
 
     def scaled(self, factor: float) -> PaintConfig:
         """The same detector for images ``factor`` times larger (e.g. 2.0 for 2048x1536).

@@ -103,3 +103,21 @@ def test_invalid_values(field, value, message):
 def test_from_dict_needs_a_mapping():
     with pytest.raises(ValueError, match="expected a mapping"):
         PaintConfig.from_dict([("threshold_sigma", 5)])
+
+
+def test_for_pixel_size_bins_fine_images_only():
+    from inspection.paint import PaintConfig
+
+    cfg = PaintConfig()
+    assert cfg.for_pixel_size(0.11).binning == 2  # the paper's 2048x1536 camera
+    assert cfg.for_pixel_size(0.22).binning == 1
+    assert cfg.for_pixel_size(0.44) == cfg  # coarser images are analysed as they are
+    assert cfg.for_pixel_size(0.055).binning == 4
+    assert PaintConfig(auto_binning=False).for_pixel_size(0.11).binning == 1
+    assert PaintConfig(binning=3).for_pixel_size(0.11).binning == 3  # an explicit choice wins
+    assert cfg.for_pixel_size(0.11, (2048, 1536)).binning == 2
+    assert cfg.for_pixel_size(0.11, (200, 150)).binning == 1  # too small to bin
+    import pytest
+
+    with pytest.raises(ValueError, match="mm_per_px"):
+        cfg.for_pixel_size(0.0)
