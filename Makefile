@@ -24,9 +24,11 @@ demo: install
 	$(PY) -m linesight.demo --data $(DATA) --jobs $(JOBS)
 
 test: install
+	@mkdir -p build
 	$(PY) -m pytest -q -n $(JOBS) --timeout 300 --basetemp=build/pytest
 
 test-slow: install
+	@mkdir -p build
 	$(PY) -m pytest -q -n $(JOBS) -m slow --timeout 1800 --basetemp=build/pytest-slow
 
 lint: install
