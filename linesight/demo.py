@@ -29,7 +29,7 @@ from pathlib import Path
 
 __all__ = ["main"]
 
-PAINT = {"parts": 8, "seed": 7, "size": (384, 288), "segments": 12}
+PAINT = {"parts": 8, "seed": 7, "size": (768, 576), "segments": 12}
 WELD = {"captures": 6, "seed": 11, "size": (324, 243)}
 QUIET = {"loggers": {"console": {"config": {"log_level": "WARNING"}}}}
 
