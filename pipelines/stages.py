@@ -33,6 +33,7 @@ from inspection.metrics import (
 )
 from inspection.metrics.paint import normalise_colour
 from inspection.selection import (
+    CANDIDATE_COLUMNS,
     SelectionRules,
     label_facet_counts,
     paint_size_margins,
@@ -52,6 +53,7 @@ from pipelines.values import (
 from warehouse import InspectionVersion, Run, SchemaError, Warehouse, capture_row
 from warehouse.convert import decision_rows, error_rows, record_locations, record_rows
 from warehouse.schema import to_table, validate_table
+from warehouse.warehouse import DIFF_COLUMNS
 
 __all__ = [
     "UNKNOWN_KIND",
@@ -507,18 +509,7 @@ def selection_candidates(
                     "labelled": cid in labelled,
                 }
             )
-    columns = [
-        "capture_id",
-        "part_id",
-        "station_id",
-        "kind",
-        "day",
-        "folder",
-        "images",
-        "colour",
-        "labelled",
-    ]
-    return pd.DataFrame(rows, columns=columns)
+    return pd.DataFrame(rows, columns=list(CANDIDATE_COLUMNS))
 
 
 def label_counts(wh: Warehouse) -> pd.DataFrame:
@@ -565,20 +556,7 @@ def version_changes(
         if len(diff):
             frames.append(diff.assign(old_version=old, new_version=current.short_hash))
     if not frames:
-        cols = [
-            "change",
-            "day",
-            "station",
-            "capture_id",
-            "part_id",
-            "class",
-            "old_record_id",
-            "new_record_id",
-            "old_decision",
-            "new_decision",
-            "old_version",
-            "new_version",
-        ]
+        cols = [*DIFF_COLUMNS, "old_version", "new_version"]
         return pd.DataFrame(columns=cols)
     return pd.concat(frames, ignore_index=True)
 

@@ -56,13 +56,26 @@ from warehouse.versions import (
     version_key,
 )
 
-__all__ = ["Warehouse", "DEFAULT_ROOT"]
+__all__ = ["DEFAULT_ROOT", "DIFF_COLUMNS", "Warehouse"]
 
 log = logging.getLogger(__name__)
 
 #: Default warehouse root: the project's data folder (``make demo`` uses ``data/``).
 DEFAULT_ROOT = Path("data") / "warehouse"
 DB_NAME = "linesight.duckdb"
+DIFF_COLUMNS = (
+    "change",
+    "day",
+    "station",
+    "capture_id",
+    "part_id",
+    "class",
+    "old_record_id",
+    "new_record_id",
+    "old_decision",
+    "new_decision",
+)
+"""Columns of :meth:`Warehouse.diff_versions`, in order."""
 
 Rows = pa.Table | pd.DataFrame | Sequence[Mapping[str, Any]]
 
@@ -670,18 +683,7 @@ class Warehouse:
                 matched_new.add(n)
         old_side = recs[(recs["side"] == "old") & ~recs["record_id"].isin(matched_old)]
         new_side = recs[(recs["side"] == "new") & ~recs["record_id"].isin(matched_new)]
-        cols = [
-            "change",
-            "day",
-            "station",
-            "capture_id",
-            "part_id",
-            "class",
-            "old_record_id",
-            "new_record_id",
-            "old_decision",
-            "new_decision",
-        ]
+        cols = list(DIFF_COLUMNS)
         frames = [
             pd.DataFrame(
                 {
