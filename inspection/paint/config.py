@@ -121,6 +121,13 @@ class PaintConfig:
         the background cannot follow), not defects: the largest defects (about 6 mm, 27 px
         across at 0.22 mm/px) have footprints of a few hundred pixels.
 
+    shape_veto : bool, default True
+        A member whose centroid lies inside a member that the size filter removed as too
+        large (at another pyramid level), whose score there is at least the member's peak,
+        and which spans at least a fifth of that member's extent, is the core of that shape
+        residual seen through a narrower background, and is removed too (reported as
+        ``"size"``).
+
     Surface-curvature filter (Canny + Hough on the fringe lines)
 
     curvature_filter : bool, default True
@@ -142,7 +149,10 @@ class PaintConfig:
         In curved regions the pool threshold is multiplied by this factor (``inf`` removes
         every pool member there, as the paper does).
     curved_min_area_px : int, default 6
-        In curved regions pool members need at least this many pixels.
+        In curved regions pool members need at least this many pixels...
+    curved_small_threshold_factor : float, default inf
+        ...unless their peak reaches this factor times ``threshold_sigma`` (``inf``: never).
+        Sharp small dirt (0.5-1 mm, 2-4 px) in a curved region scores tens of sigmas.
 
     Edge filter
 
@@ -197,6 +207,7 @@ class PaintConfig:
     min_area_px: int = 2
     max_area_px: int = 400
     max_extent_px: float = 60.0
+    shape_veto: bool = True
     curvature_filter: bool = True
     curvature_step_px: int = 4
     hough_threshold: int = 10
@@ -206,6 +217,7 @@ class PaintConfig:
     curvature_angle_std_rad: float = 0.15
     curved_threshold_factor: float = 1.6
     curved_min_area_px: int = 6
+    curved_small_threshold_factor: float = math.inf
     edge_filter: bool = True
     edge_margin_px: float = 6.0
     edge_max_fraction: float = 0.5
@@ -278,9 +290,8 @@ class PaintConfig:
         ):
             need(getattr(self, name) > 0, name, "must be > 0")
         need(0.0 < self.hysteresis_ratio <= 1.0, "hysteresis_ratio", "must lie in (0, 1]")
-        need(
-            self.curved_threshold_factor >= 1.0, "curved_threshold_factor", "must be >= 1 (or inf)"
-        )
+        for name in ("curved_threshold_factor", "curved_small_threshold_factor"):
+            need(getattr(self, name) >= 1.0, name, "must be >= 1 (or inf)")
         need(
             len(self.detection_levels) > 0 and all(0 <= v <= 6 for v in self.detection_levels),
             "detection_levels",

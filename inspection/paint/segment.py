@@ -139,6 +139,10 @@ class SegmentResult:
 
 
 _MIN_LINE_PERIOD_PX = 6.0
+# A member that spans at least this share of a too-large member's extent (and is no
+# stronger than it at its place) is the core of that shape residual
+# (see _inside_shape_residual).
+_SHAPE_SHARE = 0.2
 
 
 @dataclass
@@ -659,6 +663,8 @@ def _stage_candidates(wk: SegmentWork) -> None:
         energy = _DenseEnergy(wk, (x0, y0, x1, y1))
         found: list[_Found] = []
         too_large: list[tuple[SegmentDefect, str]] = []
+        # members too large, on their level grid, with that level's score (ROI frame)
+        shapes: list[tuple[Candidate, int, np.ndarray]] = []
         for lv in wk.levels:
             k, f = lv.k, 1 << lv.k
             score_k = lv.score[y0 >> k : y1 >> k, x0 >> k : x1 >> k]
@@ -676,6 +682,8 @@ def _stage_candidates(wk: SegmentWork) -> None:
                     continue  # belongs to the region of interest of another seed group
                 if not _passes_size(coarse, f, cfg):
                     too_large.append((_level_defect(coarse, f, x0, y0, t), "size"))
+                    if _too_large(coarse, f, cfg):  # the part's shape (not noise)
+                        shapes.append((coarse, f, score_k))
                     continue
                 cand = coarse.upscaled(f)
                 win = cand.window
@@ -694,6 +702,11 @@ def _stage_candidates(wk: SegmentWork) -> None:
                     cand = dataclasses.replace(cand, centroid_px=(cx + ox, cy + oy))
                 found.append(_Found(k, cand, verdict, t_loc))
         kept = _one_per_defect([f for f in found if f.verdict is None])
+        if cfg.shape_veto and shapes:
+            for f in kept:
+                if _inside_shape_residual(f.cand, shapes):
+                    f.verdict = "size"  # reported with the filtered members below
+            kept = [f for f in kept if f.verdict is None]
         for f in kept:
             if wk.pool_map is not None:
                 rows, cols = f.cand.window
@@ -707,6 +720,53 @@ def _stage_candidates(wk: SegmentWork) -> None:
             if f.verdict is not None
         ]
         wk.rejected.extend(_one_per_artefact(rejected + too_large))
+
+
+def _inside_shape_residual(
+    cand: Candidate, shapes: list[tuple[Candidate, int, np.ndarray]]
+) -> bool:
+    """Is a member only a piece of a pool member that the size filter removed?
+
+    The backgrounds of the finer levels are narrower, so a stretch of the part's shape
+    (a feature line, a rolled edge) the coarse background cannot follow may leave a
+    compact member at a fine level inside a large one at a coarser level. When the
+    member's centroid lies in the fused region of such a too-large member, that member's
+    own score there is at least the member's peak, and the member spans at least
+    ``_SHAPE_SHARE`` of its extent (bounding-box diagonals), the member is the core of
+    that residual seen through a narrower background, not a defect. A defect that stands
+    out of a residual (its peak above the residual's score at its place) survives, and so
+    does a small defect on a long feature-line band or beside a thin line the size filter
+    removed for its length (on the tuning parts the residual cores spanned 30-37 % of the
+    too-large member's extent, true defects inside such members a few per cent).
+
+    Parameters
+    ----------
+    cand : Candidate
+        The member, on the pixel grid (ROI frame).
+    shapes : list of (Candidate, int, ndarray)
+        Members removed by the size filter, each on its own level grid (ROI frame), with
+        the block size ``f`` of that grid (px) and the level's score map (sigmas, float32,
+        ROI frame of that grid).
+    """
+    cx, cy = cand.centroid_px
+    for big, f, score in shapes:
+        gy, gx = int(cy + 0.5) // f, int(cx + 0.5) // f
+        rows, cols = big.window
+        if not (rows.start <= gy < rows.stop and cols.start <= gx < cols.stop):
+            continue
+        if (
+            big.region[gy - rows.start, gx - cols.start]
+            and score[gy, gx] >= cand.peak
+            and _extent_px(cand.bbox_px, 1) >= _SHAPE_SHARE * _extent_px(big.bbox_px, f)
+        ):
+            return True
+    return False
+
+
+def _extent_px(bbox: tuple[int, int, int, int], factor: int) -> float:
+    """Diagonal (px) of an inclusive bounding box on a grid of ``factor`` px blocks."""
+    x0, y0, x1, y1 = bbox
+    return math.hypot((x1 - x0 + 1) * factor, (y1 - y0 + 1) * factor)
 
 
 def _level_defect(
@@ -725,15 +785,21 @@ def _level_defect(
     )
 
 
+def _too_large(cand: Candidate, factor: int, cfg: PaintConfig) -> bool:
+    """Does a member of a level grid fail the size filter for being too large or too long
+    (the part's shape), rather than too small (noise)?"""
+    return cand.area_px * factor * factor > cfg.max_area_px or (
+        _extent_px(cand.bbox_px, factor) > cfg.max_extent_px
+    )
+
+
 def _passes_size(cand: Candidate, factor: int, cfg: PaintConfig) -> bool:
     """Size filter on a member of a level grid (blocks of ``factor`` px), in pixels."""
-    x0, y0, x1, y1 = cand.bbox_px
-    extent = math.hypot((x1 - x0 + 1) * factor, (y1 - y0 + 1) * factor)
     return passes_size_filter(
         cand.area_px * factor * factor,
         cfg.min_area_px,
         cfg.max_area_px,
-        extent_px=extent,
+        extent_px=_extent_px(cand.bbox_px, factor),
         max_extent_px=cfg.max_extent_px,
     )
 
@@ -861,7 +927,12 @@ def _judge(
         return "edge", t
     if cfg.curvature_filter and curved_share() >= 0.5:
         t_curved = t * cfg.curved_threshold_factor
-        if cand.peak < t_curved or not passes_size_filter(cand.area_px, cfg.curved_min_area_px):
+        # small members need the curved minimum area, unless they are strong enough that
+        # neither noise nor a distorted fringe explains them (sharp dirt is 2-4 px)
+        small_ok = cand.peak >= t * cfg.curved_small_threshold_factor
+        if cand.peak < t_curved or not (
+            small_ok or passes_size_filter(cand.area_px, cfg.curved_min_area_px)
+        ):
             return "curvature", t_curved
         return None, t_curved
     return None, t
