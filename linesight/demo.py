@@ -5,7 +5,8 @@ Run as ``python -m linesight.demo --data data``. Steps:
 
 1. Simulate the default archive into ``<data>/archive`` (skipped when it exists): a paint
    station over a few days and, when the weld inspector is installed, a small weld
-   station (inspected with ``oracle`` segmentation until the network is trained). The
+   station of 324x243 px thumbnails, inspected with ``oracle`` segmentation: the packaged
+   network needs full-resolution views (its scratches are 0.1-0.4 mm wide). The
    simulator labels every capture; a plant labels few, so the demo moves the labels of
    every second paint capture of each day to ``<data>/held-out-labels/`` (put one back
    to "label" it); the retraining selection then proposes among the others.
