@@ -7,10 +7,18 @@ Run from the repository root::
     .venv/bin/python benchmarks/weld_eval.py --size 1296x972 --captures 30 --seed 4343
 
 It simulates a fresh weld archive (``linesight simulate weld``; reused when ``--archive``
-already holds one), inspects it twice with ``--segmentation oracle`` (the ground-truth
-masks, so the numbers measure the 3-D lifting alone) -- once with the hybrid lifting, once
-with the baseline (``[weld] lifting = "baseline"``) -- scores both with metrics-v1
-(``linesight evaluate``) and prints the table next to the weld paper's figures.
+already holds one), lifts every labelled capture twice from its ground-truth masks (so the
+numbers measure the 3-D lifting alone) -- once with the hybrid lifting, once with the
+baseline -- scores both with metrics-v1 (:func:`inspection.metrics.weld3d.evaluate_localisation`,
+what ``linesight evaluate`` computes) and prints the table next to the weld paper's figures,
+with the hybrid's error breakdown (per point source, incidence band, class, views, face
+crossing) and the geometry stage's time per capture.
+
+By default the lifting API is called in-process with each view's decoded image, so the
+hybrid aligns the CAD to the images (``LiftingSettings.align_cad``); ``--no-images`` lifts
+from the masks alone (the nominal CAD). ``--via-inspector`` instead runs
+``linesight inspect --segmentation oracle`` (records written, traceability scored), which
+aligns only once the inspector passes the images to ``ViewInput``.
 
 Seeds: every tuning of the lifting used simulated archives with seeds below 1000 (101 and
 202 at 1296 x 972, 303 and 505 at 2592 x 1944); the default seed 4242 was used by nothing
@@ -21,6 +29,10 @@ on one archive, and judge coverage over several seeds.
 
 Targets (hybrid): mean <= 0.5 mm, p95 <= 1.2 mm, length error <= 3 %, cross-face continuity
 >= 95 %, uncertainty coverage 90-99 %.
+
+``--alignment-check N`` compares the per-view CAD alignment of N defective captures with
+the simulator's as-built truth (RMS offset along the normal of the housing's top and front
+faces, aligned against nominal).
 
 ``--calibration-draws N`` checks the uncertainty model itself: the archive's *true*
 calibration (``truth/``, written by the simulator) is perturbed N times within its own
@@ -35,6 +47,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import sys
 import time
@@ -94,30 +107,207 @@ def _breakdown(out: Path, w3) -> dict[str, dict[str, float]]:
     return out_d
 
 
-def calibration_draws(archive_root: Path, n: int, method: str = "hybrid") -> list[dict]:
-    """Coverage and error of the lifting over ``n`` re-drawn calibration estimates."""
-    import numpy as np
+def _labelled_captures(
+    archive_root: Path, images: bool, *, defective: int | None = None
+) -> list[tuple]:
+    """(capture, labels, masks, images or None) of every labelled capture (or of the first
+    ``defective`` ones with defects)."""
+    archive = Archive(archive_root)
+    caps = []
+    for ref in archive.capture_refs():
+        if defective is not None and len(caps) >= defective:
+            break
+        cap = archive.open_capture(ref)
+        labels = archive.labels(cap)
+        if labels is None or (defective is not None and not labels.defects):
+            continue
+        masks = {c: archive.label_mask(cap, c) for c in cap.cameras}
+        imgs = {c: cap.view_image(c) for c in cap.cameras} if images else None
+        caps.append((cap, labels, masks, imgs))
+    return caps
 
-    from inspection.io.models import Calibration
+
+def lift_captures(caps: list[tuple], method: str, cameras: dict | None = None) -> dict:
+    """Lift every capture in-process (the lifting API with masks and, when loaded, images).
+
+    Returns the metrics-v1 localisation, the lifted defects by record id, the truths, and
+    the geometry stage's seconds per capture (``lift_defects`` alone: masks and images in,
+    curves out).
+    """
     from inspection.metrics.weld3d import (
         WeldPrediction,
         evaluate_localisation,
         weld_truths_from_labels,
     )
-    from inspection.simulate.weld import perturb_calibration
     from inspection.weld.camera import cameras_from_calibration
     from inspection.weld.lifting import CalibrationSigma, LiftingSettings, ViewInput, lift_defects
     from linesight.weld_inspector import cad_surface
 
-    archive = Archive(archive_root)
-    caps = []
-    for ref in archive.capture_refs():
-        cap = archive.open_capture(ref)
-        labels = archive.labels(cap)
-        if labels is None:
-            continue
-        masks = {c: archive.label_mask(cap, c) for c in cap.cameras}
-        caps.append((cap, labels, masks))
+    settings = LiftingSettings(method=method)
+    preds, truths, lifted, seconds = [], [], {}, []
+    for cap, labels, masks, imgs in caps:
+        cams = cameras if cameras is not None else cameras_from_calibration(cap.calibration)
+        views = {
+            c: ViewInput(cams[c], masks[c], image=None if imgs is None else imgs[c])
+            for c in cap.cameras
+        }
+        surface = cad_surface(cap)
+        sigma = CalibrationSigma.from_calibration(cap.calibration)
+        t0 = time.perf_counter()
+        defects = lift_defects(views, surface, sigma, settings)
+        seconds.append(time.perf_counter() - t0)
+        for j, d in enumerate(defects):
+            rid = f"{cap.capture_id}-{j}"
+            preds.append(
+                WeldPrediction(
+                    cap.capture_id, rid, d.class_name, d.polyline_mm, d.length_mm, d.bound95_mm
+                )
+            )
+            lifted[rid] = (d, cap, cams)
+        truths += weld_truths_from_labels(labels)
+    metrics = evaluate_localisation(truths, preds, captures=[c.capture_id for c, *_ in caps])
+    return {"metrics": metrics, "lifted": lifted, "truths": truths, "seconds": seconds}
+
+
+def error_breakdown(metrics, lifted: dict, truths: list) -> dict[str, dict[str, dict]]:
+    """Vertex errors of the matched records grouped by point source, incidence band (the
+    most square-on contributing view at each vertex), class, views and whether the truth
+    crosses CAD faces: per group the vertex count, mean, p95 and max (mm) and the share
+    within the record's ``bound95_mm``."""
+    import numpy as np
+
+    from inspection.metrics.weld3d import point_to_polyline_distance
+    from linesight.weld_inspector import cad_surface
+
+    truth_of = {(t.capture_id, t.defect_id): t for t in truths}
+    groups: dict[str, dict[str, list]] = {
+        k: {} for k in ("point_source", "incidence", "class", "views", "truth_faces")
+    }
+
+    def add(kind: str, key: str, dist, inside) -> None:
+        if len(dist):
+            groups[kind].setdefault(key, []).append((dist, inside))
+
+    for m in metrics.matches:
+        d, cap, cams = lifted[m.record_id]
+        t = truth_of[(m.capture_id, m.defect_id)]
+        dist = point_to_polyline_distance(d.polyline_mm, t.polyline_mm)
+        inside = dist <= d.bound95_mm
+        src = np.asarray(d.point_source)
+        for s in sorted(set(src)):
+            add("point_source", s, dist[src == s], inside[src == s])
+        surface = cad_surface(cap)
+        _, _, tri = surface.nearest(d.polyline_mm)
+        nrm = surface.face_normals[tri]
+        inc = np.full(len(dist), 90.0)
+        for v in d.views:
+            ray = d.polyline_mm - cams[v].center
+            ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+            cos = np.clip(np.abs(np.sum(ray * nrm, axis=1)), 0.0, 1.0)
+            inc = np.minimum(inc, np.degrees(np.arccos(cos)))
+        for lo, hi in ((0, 45), (45, 65), (65, 75), (75, 90)):
+            sel = (inc >= lo) & (inc < hi + (hi == 90))
+            add("incidence", f"{lo}-{hi} deg", dist[sel], inside[sel])
+        add("class", d.class_name, dist, inside)
+        add("views", "two" if len(d.views) >= 2 else f"one ({d.views[0]})", dist, inside)
+        add("truth_faces", "cross-face" if len(set(t.cad_faces)) >= 2 else "one face", dist, inside)
+    out: dict[str, dict[str, dict]] = {}
+    for kind, by_key in groups.items():
+        out[kind] = {}
+        for key, parts in sorted(by_key.items()):
+            dist = np.concatenate([p[0] for p in parts])
+            inside = np.concatenate([p[1] for p in parts])
+            out[kind][key] = {
+                "vertices": int(dist.size),
+                "mean_mm": float(dist.mean()),
+                "p95_mm": float(np.percentile(dist, 95)),
+                "max_mm": float(dist.max()),
+                "coverage": float(inside.mean()),
+            }
+    lengths: dict[str, list[float]] = {}
+    for o in metrics.truths:
+        if o.record_ids:
+            key = ("cross-face " if o.cross_face else "one face ") + o.class_
+            lengths.setdefault(key, []).append(float(o.length_error_pct))
+    out["length_error_pct"] = {
+        k: {"truths": len(v), "mean": float(np.mean(v)), "max": float(np.max(v))}
+        for k, v in sorted(lengths.items())
+    }
+    return out
+
+
+def alignment_check(archive_root: Path, n: int) -> dict[str, dict[str, float]]:
+    """How well the per-view CAD alignment finds the module as each view sees it.
+
+    Evaluation only (uses the simulator's truth): for each of the first ``n`` labelled
+    defective captures, the pose each view *should* find is ``H_k = E_k G`` -- the true
+    as-built fixture pose ``G`` (``labels.json`` ``as_built``) seen through the camera's
+    calibration error ``E_k`` (true camera from ``truth/``, estimate from the archive).
+    Reported per view and housing face (``top``, ``front``): the RMS distance along the
+    normal between the aligned and the true surface at the face's triangle centroids, and
+    the same for the nominal CAD.
+    """
+    import numpy as np
+
+    from inspection.io.models import Calibration
+    from inspection.weld.camera import cameras_from_calibration
+    from inspection.weld.lifting import CalibrationSigma, LiftingSettings, aligned_views
+    from inspection.weld.lifting import ViewInput as _View
+    from linesight.weld_inspector import cad_surface
+
+    caps = _labelled_captures(archive_root, True, defective=n)
+    errs: dict[tuple[str, str, str], list[np.ndarray]] = {}
+    for cap, _, masks, imgs in caps:
+        est = cameras_from_calibration(cap.calibration)
+        truth_file = (
+            archive_root
+            / "truth"
+            / "stations"
+            / cap.station_id
+            / "calibration"
+            / f"{cap.calibration.calibration_id}.json"
+        )
+        true = cameras_from_calibration(Calibration.model_validate_json(truth_file.read_text()))
+        raw = next((archive_root / "labels").glob(f"*/*/{cap.capture_id}/labels.json"))
+        built = json.loads(raw.read_text())["as_built"]
+        RG, tG = np.asarray(built["pose_R"], float), np.asarray(built["pose_t_mm"], float)
+        surface = cad_surface(cap)
+        sigma = CalibrationSigma.from_calibration(cap.calibration)
+        views = {c: _View(est[c], masks[c], image=imgs[c]) for c in cap.cameras}
+        out, _ = aligned_views(views, surface, sigma, LiftingSettings())
+        tri_face = np.asarray(surface.face_names, dtype=object)[surface.triangle_face]
+        for face in ("top", "front"):
+            sel = tri_face == face
+            if not sel.any():
+                continue
+            Y = surface.triangles[sel].mean(axis=1)
+            nrm = surface.face_normals[sel]
+            for c in cap.cameras:
+                T, E = true[c], est[c]
+                X = Y @ (E.R.T @ T.R @ RG).T + E.R.T @ (T.R @ tG + T.t - E.t)
+                pose = out[c].cad_pose
+                got = Y if pose is None else pose.apply(Y)
+                errs.setdefault((c, face, "aligned"), []).append(np.sum((got - X) * nrm, axis=1))
+                errs.setdefault((c, face, "nominal"), []).append(np.sum((Y - X) * nrm, axis=1))
+    result: dict[str, dict[str, float]] = {}
+    for (c, face, kind), parts in sorted(errs.items()):
+        e = np.concatenate(parts)
+        result.setdefault(f"{c} / {face}", {})[kind] = float(np.sqrt(np.mean(e * e)))
+    return result
+
+
+def calibration_draws(
+    archive_root: Path, n: int, method: str = "hybrid", *, images: bool = True
+) -> list[dict]:
+    """Coverage and error of the lifting over ``n`` re-drawn calibration estimates."""
+    import numpy as np
+
+    from inspection.io.models import Calibration
+    from inspection.simulate.weld import perturb_calibration
+    from inspection.weld.camera import cameras_from_calibration
+    from inspection.weld.lifting import CalibrationSigma
+
+    caps = _labelled_captures(archive_root, images and method == "hybrid")
     if not caps:
         return []
     cal = caps[0][0].calibration
@@ -134,27 +324,11 @@ def calibration_draws(archive_root: Path, n: int, method: str = "hybrid") -> lis
         n: {"f": s.f, "c": s.c, "rvec": s.rvec, "t_mm": s.t_mm}
         for n, s in cal.uncertainty.camera_sigma.items()
     }
-    sigma = CalibrationSigma.from_calibration(cal)
-    settings = LiftingSettings(method=method)
-    truths = [t for _, labels, _ in caps for t in weld_truths_from_labels(labels)]
+    CalibrationSigma.from_calibration(cal)  # checks the block before the long loop
     out = []
     for k in range(n):
         est = perturb_calibration(np.random.default_rng([20261201, k]), true_cams, block)
-        preds = []
-        for cap, _, masks in caps:
-            views = {c: ViewInput(est[c], masks[c]) for c in cap.cameras}
-            for j, d in enumerate(lift_defects(views, cad_surface(cap), sigma, settings)):
-                preds.append(
-                    WeldPrediction(
-                        cap.capture_id,
-                        f"{cap.capture_id}-{j}",
-                        d.class_name,
-                        d.polyline_mm,
-                        d.length_mm,
-                        d.bound95_mm,
-                    )
-                )
-        m = evaluate_localisation(truths, preds, captures=[c.capture_id for c, _, _ in caps])
+        m = lift_captures(caps, method, cameras=est)["metrics"]
         out.append(
             {
                 "draw": k,
@@ -191,7 +365,30 @@ def run(args: argparse.Namespace) -> dict:
     sim_s = time.perf_counter() - t0
     n_caps = len(list(Archive(archive).capture_refs()))
     results = {}
-    for method in ("hybrid", "baseline"):
+    if not args.via_inspector:
+        import numpy as np
+
+        caps = _labelled_captures(archive, images=not args.no_images)
+        for method in ("hybrid", "baseline"):
+            t1 = time.perf_counter()
+            lifted = lift_captures(caps, method)
+            w3 = lifted["metrics"]
+            sec = np.asarray(lifted["seconds"])
+            defective = sec[[bool(lab.defects) for _, lab, _, _ in caps]]
+            results[method] = {
+                "inspect_s": time.perf_counter() - t1,
+                "weld_3d": w3.to_json(),
+                "breakdown": error_breakdown(w3, lifted["lifted"], lifted["truths"]),
+                "geometry_s": {
+                    "median": float(np.median(sec)),
+                    "p90": float(np.percentile(sec, 90)),
+                    "max": float(sec.max()),
+                    "median_defective": float(np.median(defective)) if defective.size else None,
+                },
+                "images": not args.no_images and method == "hybrid",
+            }
+        del caps
+    for method in ("hybrid", "baseline") if args.via_inspector else ():
         out = Path(args.out) / method
         ctx = InspectionContext(
             settings=InspectionSettings(weld={"lifting": method}), segmentation="oracle"
@@ -209,17 +406,25 @@ def run(args: argparse.Namespace) -> dict:
             "traceability": report.traceability.coverage,
             "reinspection_rate": report.reinspection_rate,
         }
-    draws = calibration_draws(archive, args.calibration_draws) if args.calibration_draws else []
+    draws = (
+        calibration_draws(archive, args.calibration_draws, images=not args.no_images)
+        if args.calibration_draws
+        else []
+    )
+    check = alignment_check(archive, args.alignment_check) if args.alignment_check else {}
     size = Archive(archive).open_capture(next(iter(Archive(archive).capture_refs()))).calibration
     size = "x".join(str(v) for v in next(iter(size.cameras.values())).image_size)
     return {
+        "alignment_check": check,
         "calibration_draws": draws,
         "archive": str(archive),
         "captures": n_caps,
         "seed": args.seed if sim_s > 1.0 else "(archive reused)",
         "size": size,
         "simulate_s": sim_s,
-        "machine": f"{platform.node()} {platform.machine()} {platform.processor() or ''} python {platform.python_version()}",
+        "machine": f"{platform.node()} {platform.machine()} {platform.processor() or ''} python "
+        f"{platform.python_version()}, {os.cpu_count()} cores, load average "
+        f"{os.getloadavg()[0]:.1f} at the end",
         "results": results,
     }
 
@@ -250,6 +455,32 @@ def print_table(res: dict) -> None:
         f"continuity >= {TARGETS['continuity'] * 100:.0f} %, coverage {TARGETS['coverage'][0] * 100:.0f}-{TARGETS['coverage'][1] * 100:.0f} %"
     )
     for method, r in res["results"].items():
+        if "breakdown" not in r:
+            continue
+        g = r["geometry_s"]
+        print(
+            f"{method}: geometry stage per capture median {g['median']:.3f} s, p90 {g['p90']:.3f} s, "
+            f"max {g['max']:.3f} s (defective captures: median {_fmt(g['median_defective'], '.3f')} s); "
+            f"images {'yes' if r['images'] else 'no'}; cross-face truths {r['weld_3d']['n_cross_face']}, "
+            f"continuous {r['weld_3d']['n_continuous']}"
+        )
+        if method != "hybrid":
+            continue
+        for kind, by_key in r["breakdown"].items():
+            print(f"  by {kind}:")
+            for key, v in by_key.items():
+                if kind == "length_error_pct":
+                    print(
+                        f"    {key:<24} truths {v['truths']:4d} mean {v['mean']:6.1f} % max {v['max']:6.1f} %"
+                    )
+                else:
+                    print(
+                        f"    {key:<24} vertices {v['vertices']:6d} mean {v['mean_mm']:.3f} p95 {v['p95_mm']:.3f} "
+                        f"max {v['max_mm']:.2f} mm, coverage {100 * v['coverage']:.1f} %"
+                    )
+    for method, r in res["results"].items():
+        if "by_views" not in r:
+            continue
         w = r["weld_3d"]
         parts = ", ".join(
             f"{k}: {v['records']} records, mean {_fmt(v['mean_mm'], '.3f')} mm, coverage {_fmt(v['coverage'], '.1f', 100)} %"
@@ -266,6 +497,11 @@ def print_table(res: dict) -> None:
         print(
             f"hybrid over {len(draws)} calibration draws: coverage mean {100 * sum(cov) / len(cov):.1f} % "
             f"(min {100 * min(cov):.1f}, max {100 * max(cov):.1f}), mean error {sum(mean) / len(mean):.3f} mm"
+        )
+    for key, v in (res.get("alignment_check") or {}).items():
+        print(
+            f"alignment check {key}: RMS along the normal {v['aligned']:.3f} mm aligned, "
+            f"{v['nominal']:.3f} mm nominal CAD"
         )
     print(f"machine: {res['machine']}")
 
@@ -286,6 +522,21 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=0,
         help="also lift with N re-drawn calibrations (coverage check)",
+    )
+    p.add_argument(
+        "--no-images", action="store_true", help="lift from the masks alone (nominal CAD)"
+    )
+    p.add_argument(
+        "--alignment-check",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also compare the CAD alignment of N defective captures with the simulator's truth",
+    )
+    p.add_argument(
+        "--via-inspector",
+        action="store_true",
+        help="run linesight inspect --segmentation oracle instead of the lifting API",
     )
     p.add_argument("--verbose", action="store_true")
     args = p.parse_args(argv)

@@ -4,12 +4,14 @@ Stages, one module each: :mod:`.skeleton` (mask clean-up, centreline chains),
 :mod:`.roi` (weld-centred region of interest), :mod:`.raycast` (Eq. 2 rays onto the CAD
 mesh), :mod:`.projection` (Eq. 1 with Jacobians), :mod:`.correspondence` (cross-view
 partners through the CAD), :mod:`.triangulation` (Eq. 5), :mod:`.uncertainty` (Eq. 6 and
-curve bounds), :mod:`.anchoring` (re-anchoring single-view points), :mod:`.fusion`
+curve bounds), :mod:`.edges` and :mod:`.alignment` (the CAD registered to each view's
+image), :mod:`.anchoring` (re-anchoring single-view points), :mod:`.fusion`
 (one polyline per defect), :mod:`.baseline` (the paper's per-view baseline) and
 :mod:`.pipeline` (:func:`lift_defects`). Everything is pure: arrays and cameras in,
 arrays and dataclasses out.
 """
 
+from inspection.weld.lifting.alignment import AlignmentSettings, CadPose, ViewAlignment
 from inspection.weld.lifting.pipeline import (
     LIFTING_METHODS,
     LiftedDefect,
@@ -17,6 +19,7 @@ from inspection.weld.lifting.pipeline import (
     RayCastLifter,
     SingleViewLifter,
     ViewInput,
+    aligned_views,
     extract_chains,
     lift_defects,
 )
@@ -33,7 +36,9 @@ from inspection.weld.lifting.triangulation import triangulate_points, triangulat
 from inspection.weld.lifting.uncertainty import CalibrationSigma, CameraSigma
 
 __all__ = [
+    "AlignmentSettings",
     "CLASS_IDS",
+    "CadPose",
     "LIFTING_METHODS",
     "CadSurface",
     "CalibrationSigma",
@@ -46,7 +51,9 @@ __all__ = [
     "Roi",
     "SingleViewLifter",
     "SkeletonSettings",
+    "ViewAlignment",
     "ViewInput",
+    "aligned_views",
     "cast_rays",
     "clean_mask",
     "extract_chains",

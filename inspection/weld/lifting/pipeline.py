@@ -14,6 +14,13 @@
 ``"baseline"``
     the paper's per-view baseline (:mod:`.baseline`).
 
+When the views carry their images (``ViewInput.image``), the hybrid first registers the
+CAD to each view (:func:`aligned_views`, :mod:`.alignment`: the paper's "align the camera
+frames with the CAD model", per capture): single-view points are then ray cast onto the
+CAD as that view sees it, and two aligned views' common points are fused from their two
+ray casts rather than triangulated (``LiftingSettings.triangulate_aligned``). A view whose
+image gives too little evidence keeps the nominal CAD and the rules below.
+
 Conditioning rules for triangulating a point (all must hold):
 
 * the angle between the two rays at the point is at least
@@ -42,12 +49,21 @@ from scipy.spatial import cKDTree
 
 from inspection.weld.camera import Camera, undistort_pixels
 from inspection.weld.lifting._arrays import as_label_mask, unit
+from inspection.weld.lifting.alignment import (
+    AlignmentSettings,
+    CadPose,
+    ViewAlignment,
+    align_views,
+    aligned_ray_cast_covariance,
+    posed_hits,
+)
 from inspection.weld.lifting.anchoring import (
     SurfaceShift,
     estimate_surface_shift,
     shift_ray_cast_points,
 )
 from inspection.weld.lifting.correspondence import match_through_cad
+from inspection.weld.lifting.edges import cad_edges, gray_image
 from inspection.weld.lifting.fusion import (
     FusedCurve,
     PointSet,
@@ -98,11 +114,21 @@ class ViewInput:
         Predicted class mask in raw pixels: 0 background, 1 scratch, 2 missing weld.
     probability : (H, W) float or None
         The segmenter's probability of each pixel's class (confidence); None for oracle masks.
+    image : (H, W, 3) uint8 or None
+        The view's raw image (RGB, as :func:`inspection.io.images.read_png` returns; grey
+        (H, W) and uint16 are accepted). When given, :func:`lift_defects` registers the CAD
+        to it (:mod:`.alignment`, ``LiftingSettings.align_cad``) before ray casting.
+    cad_pose : CadPose or None
+        Where this view sees the module relative to the nominal CAD (:mod:`.alignment`),
+        when already known; None: the nominal CAD, or the alignment's result when
+        ``image`` is given.
     """
 
     camera: Camera
     mask: np.ndarray
     probability: np.ndarray | None = None
+    cad_pose: CadPose | None = None
+    image: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         m = as_label_mask(self.mask, f"mask of view {self.camera.name!r}")
@@ -113,6 +139,15 @@ class ViewInput:
                 f"image_size is {w}x{h}; masks are in raw pixels at the calibrated size"
             )
         object.__setattr__(self, "mask", m)
+        if self.image is not None:
+            img = np.asarray(self.image)
+            if img.shape[:2] != (h, w) or img.ndim not in (2, 3):
+                raise ValueError(
+                    f"image of view {self.camera.name!r} has shape {img.shape}, but the camera's "
+                    f"image_size is {w}x{h}; pass the raw (H, W, 3) RGB image at the "
+                    "calibrated size"
+                )
+            object.__setattr__(self, "image", img)
 
 
 @dataclass(frozen=True)
@@ -162,6 +197,10 @@ class LiftingSettings:
     bound_scale : float
         Factor on the first-order sigmas in ``sigma_mm`` and ``bound95_mm``: the model's
         calibration against simulated ground truth (docs/lifting.md).
+    aligned_bound_scale : float
+        The same for curves lifted only from aligned views (ray casts onto the CAD as each
+        view sees it, nothing triangulated): fitted on the tuning archives' re-drawn
+        calibrations like ``bound_scale`` (docs/lifting.md).
     baseline_gap_mm : float
         Baseline: a gap between consecutive triangulated points longer than this splits
         the curve.
@@ -183,6 +222,23 @@ class LiftingSettings:
     seam_guided : tuple of str
         Classes whose centrelines are sought along the CAD seams first (missing welds:
         :mod:`.guided`).
+    align_cad : bool
+        Hybrid: register the CAD to each view's image (``ViewInput.image``) when the views
+        carry images and a mask has defect pixels; single-view points are then ray cast
+        onto the CAD as that view sees it instead of re-anchored (:mod:`.alignment`).
+    triangulate_aligned : bool
+        Hybrid, where both views of a pair are aligned: also triangulate their common points
+        (and chain ends). Off by default: each aligned view's ray cast then carries only its
+        own camera's calibration error, moved rigidly, while a triangulated point carries
+        both cameras' errors amplified by the 60 degree baseline (tuning archives 303 and
+        505: 0.55 and 0.27 mm mean error triangulating, 0.38 and 0.22 mm fusing the two
+        aligned ray casts; docs/lifting.md). The two views' points are still linked
+        through the CAD (clustering) and fused by their covariances.
+    alignment : AlignmentSettings
+        At the full 2592-pixel width; scaled with the image width.
+    aligned_residual_sigma_mm : float
+        Deviation of the real surface from the aligned CAD that the pose model leaves out
+        (part shape, edge localisation bias), 1-sigma along the normal.
     """
 
     method: str = "hybrid"
@@ -208,6 +264,7 @@ class LiftingSettings:
     min_length_mm: float = 0.3
     bound_level: float = 0.95
     bound_scale: float = 1.25
+    aligned_bound_scale: float = 0.9
     baseline_gap_mm: float = 1.0
     seam_guided: tuple[str, ...] = ("missing_weld",)
     max_ray_cast_incidence_deg: float = 85.0
@@ -216,6 +273,10 @@ class LiftingSettings:
     end_sigma_px: float = 1.5
     end_match_mm: float = 6.0
     tangent_reach_px: float = 8.0
+    align_cad: bool = True
+    triangulate_aligned: bool = False
+    alignment: AlignmentSettings = field(default_factory=AlignmentSettings)
+    aligned_residual_sigma_mm: float = 0.1
 
     def __post_init__(self) -> None:
         if self.method not in LIFTING_METHODS:
@@ -236,20 +297,33 @@ class LiftingSettings:
         """
         method = str(weld.get("lifting", "hybrid"))
         params = dict(weld.get("lifting_params", {}) or {})
-        valid = {f.name for f in fields(cls)} - {"method", "skeleton"}
+        valid = {f.name for f in fields(cls)} - {"method", "skeleton", "alignment"}
         sk = params.pop("skeleton", {}) or {}
+        al = params.pop("alignment", {}) or {}
         unknown = sorted(set(params) - valid)
         if unknown:
             raise ValueError(
-                f"unknown weld.lifting_params {unknown}; valid: {sorted(valid | {'skeleton'})}"
+                f"unknown weld.lifting_params {unknown}; "
+                f"valid: {sorted(valid | {'skeleton', 'alignment'})}"
             )
-        sk_valid = {f.name for f in fields(SkeletonSettings)}
-        bad = sorted(set(sk) - sk_valid)
-        if bad:
-            raise ValueError(
-                f"unknown weld.lifting_params.skeleton {bad}; valid: {sorted(sk_valid)}"
-            )
-        return cls(method=method, skeleton=SkeletonSettings(**sk), **params)
+        for name, table, kind in (
+            ("skeleton", sk, SkeletonSettings),
+            ("alignment", al, AlignmentSettings),
+        ):
+            kind_valid = {f.name for f in fields(kind)}
+            bad = sorted(set(table) - kind_valid)
+            if bad:
+                raise ValueError(
+                    f"unknown weld.lifting_params.{name} {bad}; valid: {sorted(kind_valid)}"
+                )
+        if "windows_px" in al:
+            al["windows_px"] = tuple(float(w) for w in al["windows_px"])
+        return cls(
+            method=method,
+            skeleton=SkeletonSettings(**sk),
+            alignment=AlignmentSettings(**al),
+            **params,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -345,13 +419,20 @@ class ViewChains:
     camera : Camera
     chains : list of PixelChain
     hits : list of RayHits
-        One per chain, one entry per chain point.
+        One per chain, one entry per chain point: on the nominal CAD (correspondence,
+        visibility and the conditioning rules work in the CAD's frame).
+    surface_hits : list of RayHits
+        The same rays on the CAD as this view sees it (``cad_pose``); the nominal hits
+        when the view is not aligned. Single-view points come from these.
+    cad_pose : CadPose or None
     """
 
     name: str
     camera: Camera
     chains: list[PixelChain]
     hits: list[RayHits]
+    surface_hits: list[RayHits]
+    cad_pose: CadPose | None = None
 
 
 def extract_chains(
@@ -373,7 +454,13 @@ def extract_chains(
             guide_search_mm=settings.search_radius_mm,
         )
         hits = [surface.cast_from_camera(c.pixels, v.camera) for c in chains]
-        out.append(ViewChains(name, v.camera, chains, hits))
+        pose = v.cad_pose
+        posed = (
+            hits
+            if pose is None
+            else [posed_hits(surface, c.pixels, v.camera, pose) for c in chains]
+        )
+        out.append(ViewChains(name, v.camera, chains, hits, posed, pose))
     return out
 
 
@@ -395,6 +482,90 @@ class _Lifted:
     offsets: np.ndarray  # delta of triangulated points (NaN elsewhere)
     offset_var: np.ndarray  # its pixel-noise variance
     cal_cov: np.ndarray  # calibration part of the triangulated covariance
+    aligned: bool = False  # ray-cast on the view's aligned CAD (not re-anchored)
+
+
+def _single_view_points(
+    single_view: SingleViewLifter,
+    view: ViewChains,
+    pixels: np.ndarray,
+    hits: RayHits,
+    sigma: CalibrationSigma,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Single-view points (n, 3), covariances (n, 3, 3) and per-point sources (n,) object
+    (``""`` where the lifter gives no point) of one chain.
+
+    A lifter with ``lift_with_sources`` (:class:`inspection.weld.monocular.MonocularLifter`)
+    names the source of each point: pixels its depth cannot serve come back as
+    ``"ray_cast"`` points and are treated as such (re-anchoring, the aligned CAD's
+    covariance) instead of being dropped. Otherwise every valid point has the lifter's
+    ``source``.
+    """
+    n = len(pixels)
+    with_sources = getattr(single_view, "lift_with_sources", None)
+    if with_sources is not None:
+        X, C, ok, sources = with_sources(view.name, view.camera, pixels, hits, sigma)
+        sources = np.asarray(sources, dtype=object).reshape(-1)
+        if sources.shape != (n,):
+            raise ValueError(
+                f"{type(single_view).__name__}.lift_with_sources returned {sources.shape[0]} "
+                f"sources for {n} pixels of view {view.name!r}"
+            )
+    else:
+        X, C, ok = single_view.lift(view.name, view.camera, pixels, hits, sigma)
+        sources = np.full(n, single_view.source, dtype=object)
+    X = np.array(X, dtype=np.float64).reshape(n, 3)
+    C = np.array(C, dtype=np.float64).reshape(n, 3, 3)
+    ok = np.asarray(ok, dtype=bool).reshape(n) & (sources != "")
+    ok &= np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(C), axis=(1, 2))
+    src = np.where(ok, sources, "").astype(object)
+    return X, C, src
+
+
+def _ray_cast_terms(
+    view: ViewChains,
+    hits: RayHits,
+    src: np.ndarray,
+    C: np.ndarray,
+    surface: CadSurface,
+    sigma: CalibrationSigma,
+    settings: LiftingSettings,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``dX / d delta`` and the covariance without the surface term of each ray-cast point.
+
+    On an aligned view the ray-cast points' covariances ``C`` are replaced (in place) by
+    :func:`~inspection.weld.lifting.alignment.aligned_ray_cast_covariance` with the
+    alignment's sigma along the normal.
+    """
+    n = len(hits)
+    along = np.full((n, 3), np.nan)
+    base = np.full((n, 3, 3), np.nan)
+    hit = hits.hit
+    if not hit.any():
+        return along, base
+    P, N = hits.points_mm[hit], hits.normals[hit]
+    along[hit] = ray_cast_jacobian(P, N, view.camera)[:, :, -1]
+    if view.cad_pose is None:
+        base[hit] = ray_cast_covariance(P, N, view.camera, replace(sigma, surface_sigma_mm=0.0))
+        return along, base
+    base[hit] = aligned_ray_cast_covariance(P, N, view.camera, sigma, 0.0)
+    rc = hit & (src == "ray_cast")
+    if rc.any():
+        body = surface.triangle_body[hits.triangle_ids[rc]]
+        s_pose = np.hypot(
+            view.cad_pose.normal_sigma(hits.points_mm[rc], hits.normals[rc], body),
+            settings.aligned_residual_sigma_mm,
+        )
+        C[rc] = aligned_ray_cast_covariance(
+            hits.points_mm[rc], hits.normals[rc], view.camera, sigma, s_pose
+        )
+    return along, base
+
+
+def _both_aligned(va: ViewChains, vb: ViewChains, settings: LiftingSettings) -> bool:
+    """Hybrid: both views are registered to the CAD and aligned points are not triangulated
+    (``settings.triangulate_aligned`` off)."""
+    return not settings.triangulate_aligned and va.cad_pose is not None and vb.cad_pose is not None
 
 
 def _triangulate_pair(
@@ -438,6 +609,8 @@ def _triangulate_pair(
     )
     for k in m.target_chain[m.matched]:
         votes[same[int(k)]] = votes.get(same[int(k)], 0) + 1
+    if weighted and _both_aligned(va, vb, settings):
+        return empty  # the partners still link the chains (votes); nothing triangulated
     cand = (
         m.on_epipolar
         & m.visible
@@ -503,21 +676,11 @@ def _lift_view_chains(
     votes_all: list[tuple[tuple[int, int], tuple[int, int], int]] = []
     for a, va in enumerate(views):
         for ci, chain in enumerate(va.chains):
-            hits = va.hits[ci]
+            hits = va.surface_hits[ci]  # where this view sees the surface
+            cad = va.hits[ci]  # the nominal CAD (re-anchoring offsets, visibility)
             n = len(chain)
-            X, C, ok = single_view.lift(va.name, va.camera, chain.pixels, hits, sigma)
-            src = np.where(ok, single_view.source, "").astype(object)
-            X = X.copy()
-            C = C.copy()
-            nominal = hits.points_mm
-            along = np.full((n, 3), np.nan)
-            base = np.full((n, 3, 3), np.nan)
-            hit = hits.hit
-            if hit.any():
-                J = ray_cast_jacobian(nominal[hit], hits.normals[hit], va.camera)
-                along[hit] = J[:, :, -1]
-                no_cad = replace(sigma, surface_sigma_mm=0.0)
-                base[hit] = ray_cast_covariance(nominal[hit], hits.normals[hit], va.camera, no_cad)
+            X, C, src = _single_view_points(single_view, va, chain.pixels, hits, sigma)
+            along, base = _ray_cast_terms(va, hits, src, C, surface, sigma, settings)
             offsets = np.full(n, np.nan)
             offset_var = np.full(n, np.nan)
             cal_cov = np.full((n, 3, 3), np.nan)
@@ -534,8 +697,8 @@ def _lift_view_chains(
                 X[idx] = Xt
                 C[idx] = Ct
                 src[idx] = "triangulated"
-                nn = hits.normals[idx]
-                offsets[idx] = np.einsum("ij,ij->i", nn, Xt - nominal[idx])
+                nn = cad.normals[idx]
+                offsets[idx] = np.einsum("ij,ij->i", nn, Xt - cad.points_mm[idx])
                 offset_var[idx] = np.einsum("ni,nij,nj->n", nn, Cp, nn)
                 cal_cov[idx] = Ct - Cp
             lifted.append(
@@ -546,13 +709,14 @@ def _lift_view_chains(
                     X,
                     C,
                     src,
-                    nominal,
-                    hits.normals,
+                    cad.points_mm,
+                    cad.normals,
                     along,
                     base,
                     offsets,
                     offset_var,
                     cal_cov,
+                    va.cad_pose is not None,
                 )
             )
     _triangulate_ends(views, lifted, votes_all, surface, sigma, settings)
@@ -683,6 +847,8 @@ def _set_triangulated_end(
     sigma: CalibrationSigma,
     settings: LiftingSettings,
 ) -> None:
+    if _both_aligned(va, vb, settings):
+        return
     scale = va.camera.image_size[0] / REFERENCE_WIDTH_PX
     s_px = max(sigma.pixel_sigma, 1e-6)
     along = max(settings.end_sigma_px * scale, s_px)
@@ -776,8 +942,8 @@ def _reanchor(
         for i in g:
             L = lifted[i]
             rc = L.source == "ray_cast"
-            if not rc.any():
-                continue
+            if not rc.any() or L.aligned:
+                continue  # an aligned view's points are where its own image puts them
             if sh.n_points == 0:
                 continue  # nominal CAD with its own sigma: already in the covariance
             X, s_surf = shift_ray_cast_points(
@@ -886,6 +1052,12 @@ def lift_defects(
     single_view : SingleViewLifter, optional
         Lifts the points that are not triangulated (hybrid); default :class:`RayCastLifter`.
 
+    Notes
+    -----
+    Views that carry their ``image`` are registered to the CAD first (hybrid,
+    ``settings.align_cad``; :func:`aligned_views`); without images, or where the image
+    evidence is too weak, the nominal CAD is used as before.
+
     Returns
     -------
     list of LiftedDefect
@@ -896,6 +1068,8 @@ def lift_defects(
     sig = CalibrationSigma() if sigma is None else sigma
     if s.surface_sigma_mm is not None:
         sig = replace(sig, surface_sigma_mm=float(s.surface_sigma_mm))
+    if s.method == "hybrid" and s.align_cad:
+        views = aligned_views(views, surface, sig, s)[0]
     chains = extract_chains(views, surface, s)
     if s.method == "baseline":
         from inspection.weld.lifting.baseline import lift_baseline
@@ -904,7 +1078,8 @@ def lift_defects(
     else:
         lifter = single_view or RayCastLifter(s.max_ray_cast_incidence_deg)
         curves = _lift_hybrid(chains, surface, sig, s, lifter)
-    defects = [_to_defect(c, surface, s) for c in curves]
+    aligned = {n for n, v in views.items() if v.cad_pose is not None}
+    defects = [_to_defect(c, surface, s, aligned) for c in curves]
     defects = [d for d in defects if d is not None]
     defects.sort(
         key=lambda d: (
@@ -916,17 +1091,61 @@ def lift_defects(
     return defects
 
 
+def aligned_views(
+    views: Mapping[str, ViewInput],
+    surface: CadSurface,
+    sigma: CalibrationSigma,
+    settings: LiftingSettings,
+) -> tuple[dict[str, ViewInput], dict[str, ViewAlignment]]:
+    """The views with ``cad_pose`` set from their images (:func:`.alignment.align_views`).
+
+    Only views that carry an ``image`` and no ``cad_pose`` yet are aligned, and only when
+    some view's mask has defect pixels (a clean module needs no geometry). A view whose
+    alignment fails keeps the nominal CAD; the reason is in the second return value.
+
+    Returns
+    -------
+    views : dict of camera name to ViewInput
+    alignments : dict of camera name to ViewAlignment
+        One per view that was tried.
+    """
+    out = dict(views)
+    todo = [n for n, v in views.items() if v.image is not None and v.cad_pose is None]
+    if not todo or not any(bool(v.mask.any()) for v in views.values()):
+        return out, {}
+    cameras = {n: v.camera for n, v in views.items()}
+    grays = {n: gray_image(views[n].image) for n in todo}
+    edges = {
+        n: cad_edges(surface, cameras[n], spacing_px=settings.alignment.spacing_px) for n in todo
+    }
+    scale = views[todo[0]].camera.image_size[0] / REFERENCE_WIDTH_PX
+    result = align_views(grays, cameras, edges, surface, sigma, settings.alignment.scaled(scale))
+    for n, r in result.items():
+        if r.pose is not None:
+            out[n] = replace(views[n], cad_pose=r.pose)
+    return out, result
+
+
 def _to_defect(
-    curve: FusedCurve, surface: CadSurface, settings: LiftingSettings
+    curve: FusedCurve,
+    surface: CadSurface,
+    settings: LiftingSettings,
+    aligned: set[str] | frozenset[str] = frozenset(),
 ) -> LiftedDefect | None:
     if curve.length_mm < settings.min_length_mm or len(curve.polyline_mm) < 2:
         return None
+    on_aligned = (
+        settings.method == "hybrid"
+        and not settings.triangulate_aligned
+        and bool(curve.views)
+        and set(curve.views) <= set(aligned)
+    )
     sigma_mm, bound = curve_bound(
         curve.polyline_mm,
         curve.covariances,
         level=settings.bound_level,
         model_sigma_mm=settings.model_sigma_mm,
-        scale=settings.bound_scale,
+        scale=settings.aligned_bound_scale if on_aligned else settings.bound_scale,
     )
     faces = (
         curve.cad_faces

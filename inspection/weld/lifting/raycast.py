@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 from inspection.weld.camera import Camera
 from inspection.weld.lifting._arrays import as_points, unit
@@ -193,6 +194,53 @@ class CadSurface:
         return RayMeshIntersector(self.mesh)
 
     @cached_property
+    def triangle_body(self) -> np.ndarray:
+        """(m,) int64: the rigid part each triangle belongs to, numbered from 0.
+
+        Parts are the mesh's connected pieces, joined where two pieces share an edge's
+        worth of coincident vertices (at least 3 within 1 um: a busbar's end caps are
+        meshed apart from its top but are the same part; a part merely resting on another,
+        a busbar on the housing, shares at most a stray vertex). Parts move rigidly in the
+        fixture, each with its own placement tolerance, and their outlines are the
+        contrast edges of the image (:mod:`.edges`).
+        """
+        comp = np.asarray(
+            trimesh.graph.connected_component_labels(
+                self.mesh.face_adjacency, node_count=len(self.faces)
+            ),
+            dtype=np.int64,
+        )
+        vert = np.full(len(self.vertices), -1, dtype=np.int64)
+        vert[self.faces.ravel()] = np.repeat(comp, 3)
+        pairs = cKDTree(self.vertices).query_pairs(1e-3, output_type="ndarray")
+        if len(pairs):
+            a, b = vert[pairs[:, 0]], vert[pairs[:, 1]]
+            keep = (a != b) & (a >= 0) & (b >= 0)
+            if keep.any():
+                lo, hi = np.minimum(a[keep], b[keep]), np.maximum(a[keep], b[keep])
+                edges, counts = np.unique(np.column_stack([lo, hi]), axis=0, return_counts=True)
+                parent = np.arange(comp.max() + 1)
+
+                def find(i: int) -> int:
+                    while parent[i] != i:
+                        parent[i] = parent[parent[i]]
+                        i = parent[i]
+                    return i
+
+                for (i, j), c in zip(edges, counts, strict=True):
+                    if c >= 3:
+                        ri, rj = find(int(i)), find(int(j))
+                        parent[max(ri, rj)] = min(ri, rj)
+                comp = np.array([find(int(c)) for c in comp], dtype=np.int64)
+        _, first = np.unique(comp, return_index=True)
+        order = np.argsort(first)
+        relabel = np.empty(comp.max() + 1, dtype=np.int64)
+        relabel[np.unique(comp)[order]] = np.arange(len(order))
+        out = relabel[comp]
+        out.setflags(write=False)
+        return out
+
+    @cached_property
     def closest_index(self) -> MeshSurface:
         """Closest-point queries (:class:`inspection.weld.surface_curves.MeshSurface`)."""
         return MeshSurface(self.mesh)
@@ -315,9 +363,8 @@ def cast_rays(surface: CadSurface, origins: Any, directions: Any) -> RayHits:
         t = surface.triangles[tri[hit]]
         lam = _moller_trumbore(o[hit], d[hit], t)
         ok = np.isfinite(lam)
+        tri[hit[~ok]] = -1
         hit, lam = hit[ok], lam[ok]
-        tri_bad = np.setdiff1d(np.flatnonzero(tri >= 0), hit)
-        tri[tri_bad] = -1
         pts[hit] = o[hit] + lam[:, None] * d[hit]
         dist[hit] = lam
         nrm[hit] = surface.face_normals[tri[hit]]

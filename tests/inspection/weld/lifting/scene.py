@@ -84,3 +84,65 @@ def edge_curve(step: float = 0.1) -> np.ndarray:
         [[47.2 + 0.1 * s, 0.0, BOX[2] - s] for s in np.arange(step, 10.0 + 1e-9, step)]
     )
     return np.vstack([top, front])
+
+
+# --------------------------------------------------------------------------- alignment scene
+#: A busbar (its own part) lying on the box's top, near the front edge both cameras look at.
+BUSBAR_LO = np.array([30.0, 3.0, BOX[2]])
+BUSBAR_HI = np.array([70.0, 14.0, BOX[2] + 2.0])
+
+
+def module_surface() -> CadSurface:
+    """The box with a busbar on its top: two parts (:attr:`CadSurface.triangle_body`)."""
+    box = trimesh.creation.box(extents=BOX)
+    box.apply_translation(BOX / 2)
+    bar = trimesh.creation.box(extents=BUSBAR_HI - BUSBAR_LO)
+    bar.apply_translation((BUSBAR_LO + BUSBAR_HI) / 2)
+    parts = []
+    for mesh in (box, bar):
+        v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=8.0)
+        parts.append(trimesh.Trimesh(v, f, process=False))
+    m = trimesh.util.concatenate(parts)
+    names = list(FACE_BY_NORMAL.values()) + ["busbar"]
+    n_box = len(parts[0].faces)
+    tf = [
+        names.index(FACE_BY_NORMAL[tuple(int(round(c)) for c in n)])
+        if i < n_box
+        else len(names) - 1
+        for i, n in enumerate(m.face_normals)
+    ]
+    return CadSurface(m.vertices, m.faces, tf, names, cad_id="module")
+
+
+def moved_surface(
+    surface: CadSurface, R: np.ndarray, t: np.ndarray, bar_offset=(0, 0, 0)
+) -> CadSurface:
+    """``surface`` as built: every vertex at ``R Y + t``, the busbar's also ``+ bar_offset``."""
+    body = surface.triangle_body
+    on_bar = np.zeros(len(surface.vertices), dtype=bool)
+    on_bar[surface.faces[body == 1].ravel()] = True
+    V = surface.vertices @ np.asarray(R).T + np.asarray(t, dtype=float)
+    V[on_bar] += np.asarray(bar_offset, dtype=float)
+    return CadSurface(V, surface.faces, surface.triangle_face, surface.face_names, cad_id="built")
+
+
+def render_view(surface: CadSurface, camera: Camera, *, seed: int = 0) -> np.ndarray:
+    """A raw RGB uint8 image of ``surface``: each part its own albedo, each face shaded by its
+    normal, a dark background, slightly blurred, with sensor noise."""
+    from inspection.weld.camera import pixel_rays
+
+    w, h = camera.image_size
+    gx, gy = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    px = np.column_stack([gx.ravel(), gy.ravel()])
+    o, d = pixel_rays(px, camera)
+    tri = np.asarray(surface.intersector.intersects_first(o, d), dtype=np.int64)
+    grey = np.full(len(px), 0.06)
+    hit = tri >= 0
+    albedo = np.array([0.35, 0.85])[surface.triangle_body[tri[hit]]]
+    light = np.array([0.2, -0.5, 0.85])
+    shade = 0.45 + 0.55 * np.abs(surface.face_normals[tri[hit]] @ (light / np.linalg.norm(light)))
+    grey[hit] = albedo * shade
+    img = cv2.GaussianBlur(grey.reshape(h, w).astype(np.float32), (0, 0), 0.8)
+    img += np.random.default_rng(seed).normal(0.0, 0.01, img.shape).astype(np.float32)
+    u8 = np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
+    return np.repeat(u8[:, :, None], 3, axis=2)

@@ -45,12 +45,13 @@ def scene():
         unc["pixel_sigma"], {n: CameraSigma(**v) for n, v in unc["camera_sigma"].items()}
     )
     views = {n: ViewInput(station.calibration[n], cap.views[n].mask) for n in station.camera_names}
+    images = {n: cap.views[n].image for n in station.camera_names}
     truths = [
         WeldTruth(cap.capture_id, d.defect_id, d.defect_class, d.polyline_mm, d.cad_faces)
         for d in cap.defects
         if cap.visible_in.get(d.defect_id)
     ]
-    return surface, sigma, views, truths
+    return surface, sigma, views, truths, images
 
 
 def _score(defects, truths):
@@ -64,7 +65,7 @@ def _score(defects, truths):
 
 
 def test_hybrid_finds_every_visible_defect_and_beats_the_baseline(scene):
-    surface, sigma, views, truths = scene
+    surface, sigma, views, truths, _ = scene
     hybrid = _score(lift_defects(views, surface, sigma), truths)
     baseline = _score(
         lift_defects(views, surface, sigma, LiftingSettings(method="baseline")), truths
@@ -82,8 +83,27 @@ def test_hybrid_finds_every_visible_defect_and_beats_the_baseline(scene):
 
 
 def test_records_are_deterministic(scene):
-    surface, sigma, views, _ = scene
+    surface, sigma, views, _, _ = scene
     a = lift_defects(views, surface, sigma)
     b = lift_defects(views, surface, sigma)
     assert [d.polyline_mm.tolist() for d in a] == [d.polyline_mm.tolist() for d in b]
     assert [d.bound95_mm for d in a] == [d.bound95_mm for d in b]
+
+
+def test_aligning_the_cad_to_the_rendered_images(scene):
+    """The simulator renders the module as built (fixture pose, busbar placement): the
+    alignment registers both views and the aligned hybrid finds the same defects."""
+    from dataclasses import replace
+
+    from inspection.weld.lifting import aligned_views
+
+    surface, sigma, views, truths, images = scene
+    with_images = {n: replace(v, image=images[n]) for n, v in views.items()}
+    out, tried = aligned_views(with_images, surface, sigma, LiftingSettings())
+    assert set(tried) == set(views)
+    assert all(r.pose is not None and r.n_inliers > 0.5 * r.n_edges for r in tried.values())
+    plain = _score(lift_defects(views, surface, sigma), truths)
+    aligned = _score(lift_defects(with_images, surface, sigma), truths)
+    assert aligned.recall == plain.recall == 1.0
+    assert aligned.point_error_mean_mm < 1.0
+    assert aligned.n_continuous >= plain.n_continuous - 1
