@@ -3,12 +3,20 @@
 ``inspect_weld_capture`` is what :func:`linesight.inspectors.inspect_weld` calls. It reads
 through the capture (the I/O edge: masks, calibration, CAD), and calls the pure cores:
 
-1. masks from a **segmenter** of :data:`SEGMENTERS` (``ctx.segmentation``): ``oracle``
-   takes the ground-truth masks from ``labels/`` (archive-v1 allows it only in an
-   explicitly requested oracle mode, to evaluate the later stages alone); ``model`` is
-   the segmentation network;
+1. masks from a **segmenter** of :data:`SEGMENTERS` (``ctx.segmentation``): ``model``
+   (the default) is the weld segmentation network of :mod:`linesight.weld_model`, the
+   checkpoint ``ctx.model_path`` (``--model``) or the packaged
+   ``linesight/models/weld-default.pt``; ``oracle`` takes the ground-truth masks from
+   ``labels/`` (archive-v1 allows it only in an explicitly requested oracle mode, to
+   evaluate the later stages alone);
 2. :func:`inspection.weld.lifting.lift_defects` with the method of the ``[weld]``
-   settings (``lifting = "hybrid" | "baseline"``);
+   settings (``lifting = "hybrid" | "baseline"``) and the single-view lifter of
+   ``[weld] single_view``: ``"ray_cast"`` (default, the lifting stage's CAD ray cast) or
+   ``"monocular"`` (the network's depth head aligned to the CAD,
+   :func:`linesight.weld_model.monocular_lifter`; ``model`` segmentation only). With the
+   hybrid method the views carry their raw frames, so the lifting first aligns the CAD to
+   the module as each view sees it (:mod:`inspection.weld.lifting.alignment`; ``[weld]
+   lifting_params.align_cad``);
 3. :class:`inspection.records.WeldRecord` per defect curve, stable record ids, and the
    OK/NOK decision of :func:`inspection.decisions.decide_weld` with the CAD's seams.
 
@@ -19,7 +27,8 @@ kept (:func:`cad_surface`).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -35,6 +44,7 @@ from inspection.weld.lifting import (
     ViewInput,
     lift_defects,
 )
+from linesight import weld_model
 from linesight.inspectors import (
     CaptureOutcome,
     InspectionContext,
@@ -42,10 +52,48 @@ from linesight.inspectors import (
     format_timestamp,
 )
 
-__all__ = ["SEGMENTERS", "SegmenterOutput", "cad_surface", "get_segmenter", "inspect_weld_capture"]
+__all__ = [
+    "SEGMENTERS",
+    "SegmenterOutput",
+    "Segmentation",
+    "cad_surface",
+    "get_segmenter",
+    "inspect_weld_capture",
+    "model_masks",
+    "oracle_masks",
+]
 
 #: Per view: the class mask (H, W) uint8 and, when the segmenter has one, its probability map.
 SegmenterOutput = dict[str, tuple[np.ndarray, np.ndarray | None]]
+#: ``(surface, [weld] settings) -> single-view lifter`` (None: the lifting stage's ray cast).
+SingleViewFactory = Callable[[CadSurface, Mapping[str, Any]], Any]
+
+
+@dataclass(frozen=True, eq=False)
+class Segmentation:
+    """What a segmenter hands the inspector for one capture.
+
+    Attributes
+    ----------
+    masks : SegmenterOutput
+        Per camera: class mask (H, W) uint8 in raw pixels (0 background, 1 scratch,
+        2 missing weld) and the probability of that class (H, W) float32, or None.
+    model_tag : str
+        The segmenter's part of the records' ``model_version`` (``oracle``, the network's
+        card ``version``).
+    single_view : SingleViewFactory or None
+        Builds the single-view lifter of ``[weld] single_view``; None when the segmenter
+        has only masks (``ray_cast`` is then the one mode it supports).
+    images : dict of camera -> (H, W, 3) uint8, optional
+        Raw RGB frames the segmenter already decoded; the inspector decodes the others for
+        the lifting's per-capture CAD alignment.
+    """
+
+    masks: SegmenterOutput
+    model_tag: str
+    single_view: SingleViewFactory | None = None
+    images: Mapping[str, np.ndarray] = field(default_factory=dict)
+
 
 _SURFACES: dict[tuple[str, str, int], CadSurface] = {}
 _MAX_SURFACES = 8
@@ -66,7 +114,7 @@ def cad_surface(capture: Any) -> CadSurface:
 
 
 # --------------------------------------------------------------------------- segmenters
-def oracle_masks(capture: Any, archive: Any, ctx: InspectionContext) -> tuple[SegmenterOutput, str]:
+def oracle_masks(capture: Any, archive: Any, ctx: InspectionContext) -> Segmentation:
     """Ground-truth masks of every view (``--segmentation oracle``); model tag ``oracle``."""
     out: SegmenterOutput = {}
     for camera in capture.cameras:
@@ -77,27 +125,35 @@ def oracle_masks(capture: Any, archive: Any, ctx: InspectionContext) -> tuple[Se
                 "labels/; --segmentation oracle needs labelled captures"
             )
         out[camera] = (mask, None)
-    return out, "oracle"
+    return Segmentation(out, "oracle")
 
 
-def model_masks(capture: Any, archive: Any, ctx: InspectionContext) -> tuple[SegmenterOutput, str]:
-    """Masks from the weld segmentation network (not packaged in this linesight version)."""
-    raise UnsupportedCapture(
-        "weld segmentation with the network (--segmentation model) is not available in this "
-        "linesight version: no packaged weld model; run `linesight inspect ... --segmentation "
-        "oracle` to inspect labelled captures with their ground-truth masks"
-    )
+def model_masks(capture: Any, archive: Any, ctx: InspectionContext) -> Segmentation:
+    """Masks, confidence and depth from the weld segmentation network (``--segmentation
+    model``): the checkpoint ``ctx.model_path`` or the packaged default model.
+
+    Raises
+    ------
+    UnsupportedCapture
+        The checkpoint is missing or unreadable (the message names the file), or a camera
+        has no weld window.
+    """
+    try:
+        seg = weld_model.segment_capture(capture, ctx.model_path)
+    except (weld_model.ModelLoadError, ValueError) as exc:
+        raise UnsupportedCapture(f"weld segmentation model: {exc}") from None
+    return Segmentation(seg.outputs(), seg.model.tag, seg.single_view_lifter, seg.images)
 
 
-SEGMENTERS: dict[str, Callable[[Any, Any, InspectionContext], tuple[SegmenterOutput, str]]] = {
+Segmenter = Callable[[Any, Any, InspectionContext], Segmentation]
+
+SEGMENTERS: dict[str, Segmenter] = {
     "oracle": oracle_masks,
     "model": model_masks,
 }
 
 
-def get_segmenter(
-    name: str,
-) -> Callable[[Any, Any, InspectionContext], tuple[SegmenterOutput, str]]:
+def get_segmenter(name: str) -> Segmenter:
     """The segmenter registered as ``name``; ``KeyError`` lists the valid names."""
     try:
         return SEGMENTERS[name]
@@ -152,21 +208,30 @@ def inspect_weld_capture(capture: Any, archive: Any, ctx: InspectionContext) -> 
     Raises
     ------
     UnsupportedCapture
-        The segmentation mode cannot run (no model; oracle without labels), or the
-        ``[weld]`` settings are invalid.
+        The segmentation mode cannot run (model file missing or corrupt; oracle without
+        labels; ``single_view = "monocular"`` without the network), or the ``[weld]``
+        settings are invalid.
     CaptureInputError
         A mask or image of the capture cannot be read (from the archive reader).
     """
     t0 = time.perf_counter()
     meta = capture.meta
+    weld = ctx.settings.weld
     try:
-        settings = LiftingSettings.from_weld_settings(ctx.settings.weld)
+        settings = LiftingSettings.from_weld_settings(weld)
         segmenter = get_segmenter(ctx.segmentation)
+        mode = str(weld.get("single_view", "ray_cast"))
+        if mode not in weld_model.SINGLE_VIEW_MODES:
+            raise ValueError(
+                f"unknown [weld] single_view {mode!r}; valid: {list(weld_model.SINGLE_VIEW_MODES)}"
+            )
     except (KeyError, TypeError, ValueError) as exc:
         raise UnsupportedCapture(f"weld settings: {exc}") from None
-    masks, model_tag = segmenter(capture, archive, ctx)
+    segmentation = segmenter(capture, archive, ctx)
+    masks = segmentation.masks
     calibration = capture.calibration
     views: dict[str, ViewInput] = {}
+    align = settings.align_cad and settings.method == "hybrid"
     for name in capture.cameras:
         cam_cal = calibration.cameras.get(name)
         if cam_cal is None:  # the reader checks this; never trust it blindly
@@ -175,12 +240,28 @@ def inspect_weld_capture(capture: Any, archive: Any, ctx: InspectionContext) -> 
             )
         camera = Camera.from_calibration(name, cam_cal)
         mask, prob = masks[name]
-        views[name] = ViewInput(camera, mask, prob)
+        image = None
+        if align:  # the frame the CAD is aligned to (lifting.alignment)
+            image = segmentation.images.get(name)
+            if image is None:
+                image = capture.view_image(name)
+        views[name] = ViewInput(camera, mask, prob, image=image)
     surface = cad_surface(capture)
+    single_view = None
+    if mode != "ray_cast":
+        if segmentation.single_view is None:
+            raise UnsupportedCapture(
+                f"weld settings: [weld] single_view = {mode!r} needs the network's depth "
+                f"(--segmentation model), not --segmentation {ctx.segmentation}"
+            )
+        try:
+            single_view = segmentation.single_view(surface, weld)
+        except ValueError as exc:
+            raise UnsupportedCapture(f"weld settings: {exc}") from None
     sigma = CalibrationSigma.from_calibration(calibration)
-    defects = lift_defects(views, surface, sigma, settings)
+    defects = lift_defects(views, surface, sigma, settings, single_view=single_view)
 
-    model_version = ctx.settings.weld_model_version(model_tag)
+    model_version = ctx.settings.weld_model_version(segmentation.model_tag)
     inspected_at = format_timestamp(ctx.inspected_at or meta.captured_at)
     records = _records(defects, capture, model_version, inspected_at)
     seams = [

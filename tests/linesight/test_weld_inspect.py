@@ -1,4 +1,4 @@
-"""The weld inspector: ``linesight inspect --segmentation oracle`` on simulated weld archives."""
+"""The weld inspector: ``linesight inspect`` (network and oracle masks) on simulated weld archives."""
 
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ from linesight.runner import inspect_archive
 from linesight.settings import InspectionSettings
 from linesight.simulation.weld import simulate_weld_archive
 from linesight.weld_inspector import cad_surface, inspect_weld_capture
+from linesight.weld_model import load_weld_model
 
 ORACLE = InspectionContext(segmentation="oracle")
 RECORD_KEYS = [
@@ -117,13 +118,97 @@ def test_cli_inspect_then_evaluate(archive, tmp_path):
     assert w3["point_error_mean_mm"] < 1.5
 
 
-def test_model_segmentation_reports_every_capture_with_a_clear_reason(archive, tmp_path):
-    summary = inspect_archive(
-        archive, tmp_path, ctx=InspectionContext(segmentation="model"), jobs=1
+@pytest.fixture(scope="module")
+def model_inspected(archive, tmp_path_factory) -> Path:
+    """The archive inspected with the default: the packaged network (``--segmentation model``)."""
+    out = tmp_path_factory.mktemp("model")
+    summary = inspect_archive(archive, out, ctx=InspectionContext(), jobs=1)
+    assert summary.captures == 4 and summary.errors == 0, summary.error_lines
+    return out
+
+
+def test_model_segmentation_is_the_default_and_tags_records_with_the_model(
+    archive, model_inspected
+):
+    assert InspectionContext().segmentation == "model"
+    tag = load_weld_model().tag  # the packaged model's card version
+    records = _jsonl(model_inspected / "records.jsonl")
+    decisions = _jsonl(model_inspected / "decisions.jsonl")
+    assert records, "the packaged network finds the simulated defects"
+    assert len(decisions) == 4
+    for r in [*records, *decisions]:
+        assert f"+{tag}+" in r["model_version"] and "oracle" not in r["model_version"]
+    for r in records:
+        assert list(r) == RECORD_KEYS and r["class"] in ("scratch", "missing_weld")
+        assert 0.0 < r["confidence"] <= 1.0
+        assert set(r["point_source"]) <= {"triangulated", "ray_cast"}
+    a = Archive(archive)
+    for ref in a.capture_refs():
+        cap = a.open_capture(ref)
+        for cam in cap.cameras:
+            mask = read_png(
+                model_inspected / "masks" / ref.capture_id / f"{cam}.png",
+                channels=1,
+                size=(324, 243),
+            )
+            assert set(np.unique(mask)) <= {0, 1, 2}
+
+
+@pytest.mark.slow
+def test_packaged_model_finds_the_defects_of_a_full_resolution_capture(tmp_path):
+    # The packaged model works at the 1296-px width it was trained at (0.08 mm/px at the
+    # weld); the tiny archives above are 4x coarser, where it only proves the wiring.
+    root = tmp_path / "archive"
+    simulate_weld_archive(root, captures=2, seed=5, size=(1296, 972))
+    out = tmp_path / "out"
+    summary = inspect_archive(root, out, ctx=InspectionContext(), jobs=1)
+    assert summary.errors == 0, summary.error_lines
+    res = CliRunner().invoke(app, ["evaluate", str(root), str(out)])
+    assert res.exit_code == 0, res.output
+    report = json.loads((out / "evaluation" / "evaluation.json").read_text())
+    assert report["weld_2d"]["defect_recall"]["overall"] >= 0.5
+    assert report["weld_3d"]["recall"] >= 0.5
+
+
+def test_monocular_single_view_lifts_with_the_network_depth(archive, model_inspected):
+    records = _jsonl(model_inspected / "records.jsonl")
+    busiest = max({r["capture_id"] for r in records}, key=[r["capture_id"] for r in records].count)
+    a = Archive(archive)
+    (ref,) = [r for r in a.capture_refs() if r.capture_id == busiest]
+    cap = a.open_capture(ref)
+    mono = InspectionContext(settings=InspectionSettings(weld={"single_view": "monocular"}))
+    out = inspect_weld_capture(cap, a, mono)
+    assert out.records and out.error is None
+    assert any("monocular" in r["point_source"] for r in out.records)
+    ray_cast_version = next(r["model_version"] for r in records if r["capture_id"] == busiest)
+    for r in out.records:
+        assert r["model_version"] != ray_cast_version  # the config hash differs
+        assert r["model_version"].split("+")[1] == ray_cast_version.split("+")[1]  # same model
+        assert len(r["point_source"]) == len(r["polyline_mm"])
+
+
+def test_model_and_single_view_errors_name_the_problem(archive, tmp_path):
+    a = Archive(archive)
+    cap = a.open_capture(next(iter(a.capture_refs())))
+    missing = InspectionContext(model_path=tmp_path / "none.pt")
+    with pytest.raises(UnsupportedCapture, match=r"none\.pt: no such model checkpoint"):
+        inspect_weld_capture(cap, a, missing)
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(UnsupportedCapture, match=r"junk\.pt: not a readable torch checkpoint"):
+        inspect_weld_capture(cap, a, InspectionContext(model_path=junk))
+    oracle_mono = InspectionContext(
+        settings=InspectionSettings(weld={"single_view": "monocular"}), segmentation="oracle"
     )
+    with pytest.raises(UnsupportedCapture, match="needs the network's depth"):
+        inspect_weld_capture(cap, a, oracle_mono)
+    stereo = InspectionContext(settings=InspectionSettings(weld={"single_view": "stereo"}))
+    with pytest.raises(UnsupportedCapture, match=r"unknown \[weld\] single_view 'stereo'"):
+        inspect_weld_capture(cap, a, stereo)
+    summary = inspect_archive(archive, tmp_path / "out", ctx=missing, jobs=1)
     assert summary.inspected == 0 and summary.errors == 4
-    for e in _jsonl(tmp_path / "errors.jsonl"):
-        assert "--segmentation oracle" in e["error"] and e["path"].startswith("captures/")
+    for e in _jsonl(tmp_path / "out" / "errors.jsonl"):
+        assert "none.pt" in e["error"] and e["path"].startswith("captures/")
 
 
 def test_baseline_from_the_settings(archive, tmp_path):

@@ -1,0 +1,111 @@
+"""``linesight train``: a tiny simulated archive, one epoch, a loadable checkpoint and card."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from inspection.weld.nn import load_model
+from linesight.cli import app
+
+FAST = [
+    "--epochs", "1", "--crop", "32x64", "--scale", "1.0", "--batch-size", "4",
+    "--crops-per-capture", "1", "--gan-steps", "2", "--defective-share", "0.6",
+    "--val-fraction", "0.25", "--single-thread", "--quiet",
+]  # fmt: skip
+
+
+def run(*args: str):
+    return CliRunner().invoke(app, list(args))
+
+
+@pytest.fixture(scope="module")
+def archive(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("weld") / "archive"
+    result = run(
+        "simulate", "weld", str(out), "--captures", "4", "--seed", "3", "--size", "216x162"
+    )
+    assert result.exit_code == 0, result.output
+    return out
+
+
+@pytest.fixture(scope="module")
+def trained(archive, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("model") / "m1"
+    result = run("train", str(archive), "--out", str(out), "--seed", "5", *FAST)
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_writes_a_weights_only_checkpoint_with_a_model_card(trained):
+    state = torch.load(trained / "model.pt", weights_only=True)
+    model = load_model(state)
+    card = model.model_card
+    assert card["version"].startswith("weld-net-")
+    assert card["data"]["archive"] == "archive" and card["data"]["captures"] == 4
+    assert card["data"]["train_captures"] + card["data"]["validation_captures"] == 4
+    assert card["processing"]["reference_width"] == 216
+    assert card["training"]["seed"] == 5 and card["training"]["cross_view"] is True
+    assert set(card["data"]["depth_targets"]) == {"rendered"}  # the simulator's depth extra
+    assert model.depth_head is not None
+    on_disk = json.loads((trained / "model_card.json").read_text())
+    assert on_disk == card
+    log = json.loads((trained / "training_log.json").read_text())
+    assert log["history"] and "total_s" in log["timings_s"] and "cpu_s" in log["timings_s"]
+    assert "validation" in card["metrics"] or card["data"]["validation_captures"] == 0
+
+
+def test_same_seed_gives_the_same_checkpoint_bytes(archive, trained, tmp_path):
+    result = run("train", str(archive), "--out", str(tmp_path / "m2"), "--seed", "5", *FAST)
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "m2" / "model.pt").read_bytes() == (trained / "model.pt").read_bytes()
+
+
+def test_ablation_flags_and_another_seed(archive, trained, tmp_path):
+    out = tmp_path / "m3"
+    result = run(
+        "train", str(archive), "--out", str(out), "--seed", "6", *FAST,
+        "--no-cross-view", "--no-synthetic", "--no-depth",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    state = torch.load(out / "model.pt", weights_only=True)
+    card = state["model_card"]
+    assert card["training"]["cross_view"] is False and card["data"]["synthetic_captures"] == 0
+    assert not any(k.startswith("depth_head") for k in state["state_dict"])
+    first = torch.load(trained / "model.pt", weights_only=True)["state_dict"]
+    key = "encoder.stem.0.0.weight"
+    assert key in first and not torch.equal(first[key], state["state_dict"][key])
+
+
+def test_archive_without_labels_is_a_clear_error(archive, tmp_path):
+    bare = tmp_path / "bare"
+    shutil.copytree(archive, bare)
+    shutil.rmtree(bare / "labels")
+    result = run("train", str(bare), "--out", str(tmp_path / "m"), *FAST)
+    assert result.exit_code == 2
+    assert "no labelled dual_view_weld capture" in result.output
+    result = run("train", str(tmp_path / "nowhere"), "--out", str(tmp_path / "m"), *FAST)
+    assert result.exit_code == 2 and "no such archive" in result.output
+    result = run("train", str(archive), "--out", str(tmp_path / "m"), "--crop", "big")
+    assert result.exit_code != 0 and "ROWSxCOLS" in result.output
+
+
+def test_archives_without_rendered_depth_train_on_cad_depth(archive, tmp_path):
+    """Customer archives have no depth extra: the CAD ray-cast depth is the target."""
+    plain = tmp_path / "plain"
+    shutil.copytree(archive, plain)
+    for path in plain.glob("labels/*/*/*/labels.json"):
+        data = json.loads(path.read_text())
+        data.pop("depth", None)
+        path.write_text(json.dumps(data))
+    result = run(
+        "train", str(plain), "--out", str(tmp_path / "m"), "--seed", "5", *FAST, "--no-synthetic"
+    )
+    assert result.exit_code == 0, result.output
+    card = json.loads((tmp_path / "m" / "model_card.json").read_text())
+    assert set(card["data"]["depth_targets"]) == {"cad"}
