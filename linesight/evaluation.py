@@ -142,10 +142,17 @@ class EvaluationReport:
                 "",
             ]
         if self.weld_2d is not None:
-            w = self.weld_2d.to_json()
-            parts += ["Weld: 2D segmentation", json.dumps(w, indent=2), ""]
+            parts += [
+                "Weld: 2D segmentation (metrics-v1)",
+                _weld_2d_text(self.weld_2d.to_json()),
+                "",
+            ]
         if self.weld_3d is not None:
-            parts += ["Weld: 3D localisation", json.dumps(self.weld_3d.to_json(), indent=2), ""]
+            parts += [
+                "Weld: 3D localisation (metrics-v1)",
+                _weld_3d_text(self.weld_3d.to_json()),
+                "",
+            ]
         parts += [
             "Decisions (captures): truth x predicted",
             self.decisions.to_frame().to_string(),
@@ -163,6 +170,74 @@ class EvaluationReport:
 
 def _pct(v: float) -> str:
     return "NA" if v is None or math.isnan(v) else f"{100 * v:.1f} %"
+
+
+def _num(v: Any, fmt: str = ".3f") -> str:
+    return "NA" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+
+
+def _weld_2d_text(w: dict[str, Any]) -> str:
+    """The 2-D segmentation metrics as plain-text tables (the JSON has them all)."""
+    classes = list(w["classes"])
+    rows = [
+        {
+            "class": c,
+            "IoU": _num(w["iou"].get(c)),
+            "defects": w.get("defects_total", {}).get(c, ""),
+            "detected": w.get("defects_detected", {}).get(c, ""),
+            "defect recall": _num(w.get("defect_recall", {}).get(c)),
+        }
+        for c in classes
+    ]
+    rows.append(
+        {
+            "class": "overall",
+            "IoU": f"mIoU {_num(w['miou'])}",
+            "defects": w.get("defects_total", {}).get("overall", ""),
+            "detected": w.get("defects_detected", {}).get("overall", ""),
+            "defect recall": _num(w.get("defect_recall", {}).get("overall")),
+        }
+    )
+    lines = [
+        f"views: {w['n_views']}   pixel accuracy: {_num(w['pixel_accuracy'], '.4f')}",
+        pd.DataFrame(rows).to_string(index=False),
+    ]
+    image = w.get("image")
+    if image:
+        lines.append(
+            "views with a defect (truth x predicted): "
+            + ", ".join(f"{k.upper()} {image[k]}" for k in ("tp", "fp", "fn", "tn") if k in image)
+        )
+    conf = pd.DataFrame(w["confusion"], index=classes, columns=classes)
+    conf.index.name = "truth \\ predicted (pixels)"
+    lines.append(conf.to_string())
+    return "\n".join(lines)
+
+
+def _weld_3d_text(m: dict[str, Any]) -> str:
+    """The 3-D localisation metrics as a plain-text table (the JSON has them all)."""
+    by_class = m.get("recall_by_class", {})
+    rows = [
+        (
+            "truths / records (matched, unmatched)",
+            f"{m['n_truths']} / {m['n_records']} ({m['n_matched_records']}, {m['n_unmatched_records']})",
+        ),
+        ("3D recall", _pct(m["recall"])),
+        *((f"3D recall, {c}", _pct(v)) for c, v in by_class.items()),
+        ("mean point-to-curve error", f"{_num(m['point_error_mean_mm'])} mm"),
+        ("p95 point-to-curve error", f"{_num(m['point_error_p95_mm'])} mm"),
+        ("mean length error", f"{_num(m['length_error_mean_pct'], '.2f')} %"),
+        (
+            "cross-face continuity recall",
+            f"{_pct(m['continuity_recall'])} ({m['n_continuous']} of {m['n_cross_face']})",
+        ),
+        (
+            "uncertainty coverage (bound95)",
+            f"{_pct(m['uncertainty_coverage'])} of {m['n_matched_samples']} samples",
+        ),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
 def collect_inputs(
