@@ -183,7 +183,11 @@ class PaintConfig:
         Field overrides for single segments, e.g. ``{9: {"threshold_sigma": 6.5}}``.
     colour_overrides : mapping of str to mapping of str to value
         Field overrides for a part colour (archive-v1 ``part.colour``, free text, matched
-        case-insensitively), e.g. ``{"white": {"threshold_sigma": 6.0}}``.
+        case-insensitively). Default ``{"white": {"threshold_sigma": 8.0}}``: on white
+        paint the high ambient light leaves a noisier derivative, and a higher threshold
+        removed white false positives on tuning seeds 300-311 (white F 0.60 -> 0.75)
+        without changing seeds 100-123 or 200-215. Giving ``colour_overrides`` replaces
+        the whole table.
     """
 
     binning: int = 1
@@ -225,7 +229,9 @@ class PaintConfig:
     footprint_fraction: float = 0.25
     merge_radius_mm: float = 2.0
     segment_overrides: Mapping[int, Mapping[str, Any]] = field(default_factory=dict)
-    colour_overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    colour_overrides: Mapping[str, Mapping[str, Any]] = field(
+        default_factory=lambda: {"white": {"threshold_sigma": 8.0}}
+    )
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "detection_levels", tuple(int(v) for v in self.detection_levels))
