@@ -8,7 +8,7 @@ caches: weld windows and their maps, the Embree scene, the loaded model):
     rectify   undistortion + ROI crop of both views (one cv2.remap each)
     network   both windows through the network at the model's processing scale
     to_raw    probabilities back to raw pixels, mask and confidence
-    lift      skeleton, ray casting, correspondence, triangulation, fusion (lift_defects)
+    lift      CAD alignment to the images, skeleton, ray casting, correspondence, fusion (lift_defects)
     records   records-v1 records and the decision (the weld inspector)
     total     linesight's weld inspector on the capture (everything above, end to end)
 
@@ -117,7 +117,7 @@ def stages(
     for n, pr in zip(names, preds, strict=True):
         raw = rois[n].to_raw(pr.proba, fill=(1.0, 0.0, 0.0))
         mask, confidence = weld_model.class_decision(raw, model.class_multipliers)
-        views[n] = ViewInput(cams[n], mask, confidence)
+        views[n] = ViewInput(cams[n], mask, confidence, image=images[n])  # as the inspector
     clock.lap("to_raw")
     lift_defects(
         views,
