@@ -83,6 +83,46 @@ class CaptureOutcome:
     def error_json(self) -> dict[str, str]:
         return {"capture_id": self.capture_id, "path": self.path, "error": self.error or ""}
 
+    @classmethod
+    def decided(
+        cls,
+        capture: Any,
+        records: list[Any],
+        verdict: str,
+        reasons: list[str],
+        model_version: str,
+        started: float,
+        masks: dict[str, np.ndarray] | None = None,
+    ) -> CaptureOutcome:
+        """The outcome of an inspected capture: its records and records-v1 decision.
+
+        ``records`` are :mod:`inspection.records` records with their ids assigned,
+        ``started`` the ``time.perf_counter()`` at the start of the capture's inspection.
+        """
+        meta = capture.meta
+        elapsed = time.perf_counter() - started
+        decision = Decision(
+            capture_id=meta.capture_id,
+            part_id=meta.part_id,
+            station_id=meta.station_id,
+            decision=verdict,  # type: ignore[arg-type]
+            n_defects=len(records),
+            reasons=reasons,
+            model_version=model_version,
+            processing_s=elapsed,
+        )
+        return cls(
+            capture_id=meta.capture_id,
+            path=capture.ref.path,
+            day=capture.ref.day,
+            station_id=meta.station_id,
+            kind=meta.kind,
+            records=[r.to_json() for r in records],
+            decision=decision.to_json(),
+            masks=dict(masks or {}),
+            processing_s=elapsed,
+        )
+
 
 # --------------------------------------------------------------------------- paint
 
@@ -141,27 +181,7 @@ def inspect_paint(capture, archive, ctx: InspectionContext) -> CaptureOutcome:
     ]
     records = assign_record_ids(records)
     verdict, reasons = decide_paint(records, ctx.settings.acceptance)
-    elapsed = time.perf_counter() - t0
-    decision = Decision(
-        capture_id=meta.capture_id,
-        part_id=meta.part_id,
-        station_id=meta.station_id,
-        decision=verdict,
-        n_defects=len(records),
-        reasons=reasons,
-        model_version=model_version,
-        processing_s=elapsed,
-    )
-    return CaptureOutcome(
-        capture_id=meta.capture_id,
-        path=capture.ref.path,
-        day=capture.ref.day,
-        station_id=meta.station_id,
-        kind=meta.kind,
-        records=[r.to_json() for r in records],
-        decision=decision.to_json(),
-        processing_s=elapsed,
-    )
+    return CaptureOutcome.decided(capture, records, verdict, reasons, model_version, t0)
 
 
 def _write_paint_overlays(folder: Path, segment: int, images, result) -> None:

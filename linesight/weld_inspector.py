@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from inspection.decisions import Seam, decide_weld
-from inspection.records import Decision, WeldRecord, assign_record_ids
+from inspection.records import WeldRecord, assign_record_ids
 from inspection.weld.camera import Camera
 from inspection.weld.lifting import (
     CadSurface,
@@ -269,25 +269,7 @@ def inspect_weld_capture(capture: Any, archive: Any, ctx: InspectionContext) -> 
         for s in capture.cad.info.weld_seams
     ]
     verdict, reasons = decide_weld(records, seams, ctx.settings.acceptance)
-    elapsed = time.perf_counter() - t0
-    decision = Decision(
-        capture_id=meta.capture_id,
-        part_id=meta.part_id,
-        station_id=meta.station_id,
-        decision=verdict,  # type: ignore[arg-type]
-        n_defects=len(records),
-        reasons=reasons,
-        model_version=model_version,
-        processing_s=elapsed,
-    )
-    return CaptureOutcome(
-        capture_id=meta.capture_id,
-        path=capture.ref.path,
-        day=capture.ref.day,
-        station_id=meta.station_id,
-        kind=meta.kind,
-        records=[r.to_json() for r in records],
-        decision=decision.to_json(),
-        masks={name: np.ascontiguousarray(m, dtype=np.uint8) for name, (m, _) in masks.items()},
-        processing_s=elapsed,
+    raw_masks = {name: np.ascontiguousarray(m, dtype=np.uint8) for name, (m, _) in masks.items()}
+    return CaptureOutcome.decided(
+        capture, records, verdict, reasons, model_version, t0, masks=raw_masks
     )
