@@ -9,6 +9,7 @@ import plotly.graph_objects as go
 from dashboards._frames import FONT, TEMPLATE, float_column, require_columns
 from inspection.metrics.tables import (
     AVERAGE_LABEL,
+    COLUMN_HEADERS,
     COUNT_COLUMNS,
     MEAN_F_LABEL,
     RATIO_COLUMNS,
@@ -26,18 +27,6 @@ TABLE_COLUMNS = (*COUNT_COLUMNS, *RATIO_COLUMNS)
 HEATMAP_COLUMNS = ("segment", "colour", *COUNT_COLUMNS)
 """Columns :func:`segment_colour_heatmap` needs."""
 
-_HEADERS = {
-    "segment": "Seg.",
-    "part": "Part",
-    "colour": "Colour",
-    "samples": "Samples",
-    "tp": "TP",
-    "fp": "FP",
-    "fn": "FN",
-    "recall": "Recall",
-    "precision": "Precision",
-    "f_measure": "F-measure",
-}
 _SUMMARY_LABELS = (AVERAGE_LABEL, MEAN_F_LABEL)
 _SUMMARY_FILL = "#EEF2F7"
 _ROW_FILL = "white"
@@ -99,7 +88,7 @@ def pr_table_figure(
     fig = go.Figure(
         go.Table(
             header={
-                "values": [f"<b>{_HEADERS.get(c, c)}</b>" for c in columns],
+                "values": [f"<b>{COLUMN_HEADERS.get(c, c)}</b>" for c in columns],
                 "fill_color": "#DDE4EE",
                 "align": ["left"] + ["right"] * (len(columns) - 1),
                 "font": {"size": 13},

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 __all__ = [
+    "COLUMN_HEADERS",
     "COUNT_COLUMNS",
     "RATIO_COLUMNS",
     "ScoreTable",
@@ -40,8 +41,7 @@ RATIO_COLUMNS = ("recall", "precision", "f_measure")
 AVERAGE_LABEL = "Average"
 MEAN_F_LABEL = "Mean of non-NA F-measure"
 
-# Column headers of the paper's tables (Table 2, Table 3), used by ScoreTable.to_text.
-_HEADERS = {
+COLUMN_HEADERS = {
     "segment": "Seg.",
     "part": "Part",
     "colour": "Colour",
@@ -53,6 +53,7 @@ _HEADERS = {
     "precision": "Precision",
     "f_measure": "F-measure",
 }
+"""Column headers of the paper's Tables 2 and 3 (``ScoreTable.to_text``, the dashboards)."""
 
 
 def _counts(values: Any, name: str) -> np.ndarray:
@@ -228,7 +229,7 @@ class ScoreTable:
     def to_text(self, decimals: int = 2) -> str:
         """The table as the paper prints it: aligned columns, ratios to ``decimals``, "NA"."""
         cols = list(self.rows.columns)
-        header = [_HEADERS.get(c, c) for c in cols]
+        header = [COLUMN_HEADERS.get(c, c) for c in cols]
         body: list[list[str]] = []
         for rec in self.rows.to_dict("records"):
             body.append(
