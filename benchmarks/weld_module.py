@@ -93,7 +93,7 @@ def stages(
     clock = _Clock(t)
     cap = archive.open_capture(capture.ref)
     clock.lap("open")
-    images = {n: cap.view_image(n) for n in cap.cameras}
+    images = weld_model.decode_views(cap)
     clock.lap("decode")
     cams = {n: Camera.from_calibration(n, cap.calibration.cameras[n]) for n in cap.cameras}
     seams = cap.cad.info.weld_seams
@@ -115,8 +115,7 @@ def stages(
     clock.lap("network")
     views = {}
     for n, pr in zip(names, preds, strict=True):
-        raw = rois[n].to_raw(pr.proba, fill=(1.0, 0.0, 0.0))
-        mask, confidence = weld_model.class_decision(raw, model.class_multipliers)
+        mask, confidence = weld_model.raw_class_decision(rois[n], pr.proba, model.class_multipliers)
         views[n] = ViewInput(cams[n], mask, confidence, image=images[n])  # as the inspector
     clock.lap("to_raw")
     lift_defects(

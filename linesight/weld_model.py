@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -56,6 +57,8 @@ __all__ = [
     "load_weld_model",
     "monocular_lifter",
     "class_decision",
+    "decode_views",
+    "raw_class_decision",
     "segment_capture",
     "segment_views",
     "station_rois",
@@ -300,10 +303,28 @@ def segment_views(
         preds = predict(model.network, [windows[n] for n in group], scale=scale)
         for name, pred in zip(group, preds, strict=True):
             roi = rois[name]
-            raw = roi.to_raw(pred.proba, fill=(1.0, 0.0, 0.0))
-            mask, confidence = class_decision(raw, model.class_multipliers)
+            mask, confidence = raw_class_decision(roi, pred.proba, model.class_multipliers)
             out[name] = ViewSegmentation(name, mask, confidence, roi, pred.proba, pred.depth)
     return out
+
+
+def raw_class_decision(
+    roi: RectifiedRoi, proba: np.ndarray, multipliers: Sequence[float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`class_decision` of the window's probabilities resampled to raw pixels.
+
+    Decided inside the window's raw box only: every raw pixel outside it has the fill
+    probabilities (1, 0, 0), so background with confidence 1, which is written directly.
+    """
+    fill = (1.0,) + (0.0,) * (proba.shape[0] - 1)
+    box_mask, box_conf = class_decision(roi.to_raw_box(proba, fill=fill), multipliers)
+    w, h = roi.camera.image_size
+    mask = np.zeros((h, w), np.uint8)
+    confidence = np.ones((h, w), np.float32)
+    bx0, by0, bx1, by1 = roi.raw_box
+    mask[by0 : by1 + 1, bx0 : bx1 + 1] = box_mask
+    confidence[by0 : by1 + 1, bx0 : bx1 + 1] = box_conf
+    return mask, confidence
 
 
 def class_decision(
@@ -332,9 +353,19 @@ def class_decision(
         raise ValueError(
             f"multipliers must be {proba.shape[0]} positive numbers, got {list(multipliers)}"
         )
-    mask = (proba * m[:, None, None]).argmax(axis=0).astype(np.uint8)
-    confidence = np.take_along_axis(proba, mask[None].astype(np.int64), 0)[0]
-    return mask, confidence.astype(np.float32)
+    p = np.asarray(proba, dtype=np.float32)
+    # argmax of m_c * p_c, the first class winning ties, one class at a time: about 5x
+    # faster than argmax + take_along_axis on a 5-Mpx frame (no (C, H, W) temporaries).
+    best = p[0] * m[0]
+    mask = np.zeros(p.shape[1:], np.uint8)
+    confidence = p[0].copy()
+    for c in range(1, p.shape[0]):
+        score = p[c] * m[c]
+        win = score > best
+        np.copyto(best, score, where=win)
+        mask[win] = c
+        np.copyto(confidence, p[c], where=win)
+    return mask, confidence
 
 
 def _window_hits(roi: RectifiedRoi, surface: CadSurface, shape: tuple[int, int]) -> WindowHits:
@@ -496,6 +527,19 @@ class CaptureSegmentation:
         return monocular_lifter(self.views, surface, options=weld_settings.get("monocular"))
 
 
+def decode_views(capture: Any) -> dict[str, np.ndarray]:
+    """Every raw frame of a weld capture (``capture.view_image``), decoded concurrently.
+
+    OpenCV's PNG decoder releases the GIL, so the two 5-Mpx views of a module take the time
+    of one on two cores. Errors are the reader's (:class:`CaptureInputError` naming the file).
+    """
+    names = list(capture.cameras)
+    if len(names) < 2:
+        return {name: capture.view_image(name) for name in names}
+    with ThreadPoolExecutor(len(names)) as pool:
+        return dict(zip(names, pool.map(capture.view_image, names), strict=True))
+
+
 def segment_capture(capture: Any, model_path: Path | str | None = None) -> CaptureSegmentation:
     """Segment every view of a weld capture (the I/O edge: decodes its images).
 
@@ -530,5 +574,5 @@ def segment_capture(capture: Any, model_path: Path | str | None = None) -> Captu
         [float(s.width_mm) for s in seams],
         margin_mm=model.roi_margin_mm,
     )
-    images = {name: capture.view_image(name) for name in capture.cameras}
+    images = decode_views(capture)
     return CaptureSegmentation(model, segment_views(model, images, rois), images)

@@ -118,6 +118,20 @@ def test_class_decision_applies_the_multipliers():
         class_decision(p, (1.0, 0.0, 1.0))
 
 
+def test_class_decision_equals_argmax_of_the_scaled_probabilities_ties_included():
+    rng = np.random.default_rng(3)
+    p = rng.random((3, 40, 50)).astype(np.float32)
+    m = np.array([1.0, 2.0, 1.25], np.float32)
+    p[:, :5] = np.array([0.5, 0.25, 0.4], np.float32)[:, None, None]  # scaled: all 0.5
+    p[0, 5:10], p[1, 5:10], p[2, 5:10] = 0.1, 0.3125, 0.5  # classes 1 and 2 tie at 0.625
+    mask, conf = class_decision(p, m)
+    want = (p * m[:, None, None]).argmax(axis=0)
+    assert mask.dtype == np.uint8 and conf.dtype == np.float32
+    assert np.array_equal(mask, want)
+    assert np.array_equal(conf, np.take_along_axis(p, want[None], 0)[0])
+    assert (mask[:5] == 0).all() and (mask[5:10] == 1).all()  # ties: the first class wins
+
+
 def test_tuned_multipliers_recover_a_faint_class():
     truth = np.zeros((20, 40), np.uint8)
     truth[8:11, 5:35] = 1

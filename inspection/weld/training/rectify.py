@@ -174,6 +174,26 @@ class RectifiedRoi:
             A convex combination of window values inside the window, so probabilities stay
             probabilities.
         """
+        box_values = self.to_raw_box(values, fill=fill)
+        planar = box_values.ndim == 2
+        v = box_values[None] if planar else box_values
+        fills = np.broadcast_to(np.asarray(fill, dtype=np.float64), (v.shape[0],))
+        w, h = self.camera.image_size
+        out = np.empty((v.shape[0], h, w), np.float32)
+        out[:] = fills[:, None, None]
+        bx0, by0, bx1, by1 = self.raw_box
+        out[:, by0 : by1 + 1, bx0 : bx1 + 1] = v
+        return out[0] if planar else out
+
+    def to_raw_box(self, values: np.ndarray, *, fill: Sequence[float] | float = 0.0) -> np.ndarray:
+        """:meth:`to_raw` on the raw pixels of ``raw_box`` only (every raw pixel outside it
+        is ``fill``): what a caller that decides per pixel needs, without the full frame.
+
+        Returns
+        -------
+        ndarray of shape (by1 - by0 + 1, bx1 - bx0 + 1) or (C, ...), float32
+            Rows ``by0..by1`` and columns ``bx0..bx1`` of the raw grid (``raw_box``).
+        """
         v = np.asarray(values, dtype=np.float32)
         planar = v.ndim == 2
         if planar:
@@ -185,10 +205,8 @@ class RectifiedRoi:
             )
         channels = v.shape[0]
         fills = np.broadcast_to(np.asarray(fill, dtype=np.float64), (channels,))
-        w, h = self.camera.image_size
-        out = np.empty((channels, h, w), np.float32)
-        out[:] = fills[:, None, None]
         bx0, by0, bx1, by1 = self.raw_box
+        out = np.empty((channels, by1 - by0 + 1, bx1 - bx0 + 1), np.float32)
         # cv2.remap handles at most 4 channels per call.
         for start in range(0, channels, 4):
             part = np.ascontiguousarray(v[start : start + 4].transpose(1, 2, 0))
@@ -201,8 +219,7 @@ class RectifiedRoi:
                 borderMode=cv2.BORDER_CONSTANT,
                 borderValue=border[:4],
             )
-            res = res.reshape(res.shape[0], res.shape[1], -1).transpose(2, 0, 1)
-            out[start : start + 4, by0 : by1 + 1, bx0 : bx1 + 1] = res
+            out[start : start + 4] = res.reshape(res.shape[0], res.shape[1], -1).transpose(2, 0, 1)
         return out[0] if planar else out
 
     def raw_to_window(self, pixels: Any) -> np.ndarray:

@@ -65,6 +65,30 @@ def test_probabilities_stay_probabilities_on_the_raw_grid(rois):
     np.testing.assert_allclose(raw.sum(axis=0), 1.0, atol=1e-5)
 
 
+def test_to_raw_box_is_to_raw_inside_the_box_and_the_decision_matches(rois):
+    from linesight.weld_model import class_decision, raw_class_decision
+
+    roi = rois["top"]
+    rng = np.random.default_rng(1)
+    p = rng.random((3, roi.height, roi.width)).astype(np.float32)
+    p /= p.sum(axis=0, keepdims=True)
+    fill = (1.0, 0.0, 0.0)
+    full = roi.to_raw(p, fill=fill)
+    box = roi.to_raw_box(p, fill=fill)
+    x0, y0, x1, y1 = roi.raw_box
+    assert box.shape == (3, y1 - y0 + 1, x1 - x0 + 1)
+    np.testing.assert_array_equal(full[:, y0 : y1 + 1, x0 : x1 + 1], box)
+    outside = np.ones(full.shape[1:], bool)
+    outside[y0 : y1 + 1, x0 : x1 + 1] = False
+    assert (full[0][outside] == 1.0).all() and (full[1:, outside] == 0.0).all()
+    m = (1.0, 2.5, 1.5)
+    want_mask, want_conf = class_decision(full, m)
+    mask, conf = raw_class_decision(roi, p, m)
+    np.testing.assert_array_equal(mask, want_mask)
+    np.testing.assert_array_equal(conf, want_conf)
+    assert mask.any()  # the multipliers make some pixels defect classes
+
+
 def test_bad_inputs_name_the_problem(rois, cameras):
     with pytest.raises(ValueError, match="camera 'top'.*image_size is 160x120"):
         rois["top"].rectify(np.zeros((10, 10, 3), np.uint8))
