@@ -88,14 +88,19 @@ def test_defect_bias_centres_crops_on_defects(geometry_and_sample):
 
 def test_epoch_batches_stack_and_drop_the_correspondence_without_cross_view(geometry_and_sample):
     geom, sample = geometry_and_sample
-    batches = epoch_batches(
-        [sample],
-        {"g": geom},
-        np.random.default_rng(0),
-        batch_size=3,
-        crops_per_sample=5,
-        crop=(32, 48),
-    )
+
+    def batches_of(**kw):
+        return epoch_batches(
+            [sample],
+            {"g": geom},
+            np.random.default_rng(0),
+            batch_size=3,
+            crops_per_sample=5,
+            crop=(32, 48),
+            **kw,
+        )
+
+    batches = batches_of()
     assert [b.image.shape[0] for b in batches] == [3, 2]
     assert isinstance(batches[0], SegmentationBatch) and batches[0].grid_b_to_a.shape == (
         3,
@@ -103,26 +108,11 @@ def test_epoch_batches_stack_and_drop_the_correspondence_without_cross_view(geom
         48,
         2,
     )
-    plain = epoch_batches(
-        [sample],
-        {"g": geom},
-        np.random.default_rng(0),
-        batch_size=3,
-        crops_per_sample=5,
-        crop=(32, 48),
-        cross_view=False,
-    )
+    plain = batches_of(cross_view=False)
     assert (
         plain[0].grid_b_to_a is None and plain[0].visible_b is None and plain[0].image_b is not None
     )
-    again = epoch_batches(
-        [sample],
-        {"g": geom},
-        np.random.default_rng(0),
-        batch_size=3,
-        crops_per_sample=5,
-        crop=(32, 48),
-    )
+    again = batches_of()
     assert all(
         torch.equal(a.image, b.image) and torch.equal(a.grid_b_to_a, b.grid_b_to_a)
         for a, b in zip(batches, again, strict=True)
