@@ -224,13 +224,23 @@ def error_breakdown(metrics, lifted: dict, truths: list) -> dict[str, dict[str, 
                 "max_mm": float(dist.max()),
                 "coverage": float(inside.mean()),
             }
-    lengths: dict[str, list[float]] = {}
+    # Length error per truth, and its sign (records longer than the truth: > 0): a
+    # systematic bias (end extension, smoothing, overlapping views) shows in the signed mean.
+    lengths: dict[str, list[tuple[float, float]]] = {}
     for o in metrics.truths:
         if o.record_ids:
-            key = ("cross-face " if o.cross_face else "one face ") + o.class_
-            lengths.setdefault(key, []).append(float(o.length_error_pct))
+            signed = 100.0 * (o.matched_length_mm - o.length_mm) / o.length_mm
+            for key in (("cross-face " if o.cross_face else "one face ") + o.class_, "all"):
+                lengths.setdefault(key, []).append((float(o.length_error_pct), signed))
     out["length_error_pct"] = {
-        k: {"truths": len(v), "mean": float(np.mean(v)), "max": float(np.max(v))}
+        k: {
+            "truths": len(v),
+            "mean": float(np.mean([a for a, _ in v])),
+            "median": float(np.median([a for a, _ in v])),
+            "max": float(np.max([a for a, _ in v])),
+            "signed_mean": float(np.mean([b for _, b in v])),
+            "signed_median": float(np.median([b for _, b in v])),
+        }
         for k, v in sorted(lengths.items())
     }
     return out
@@ -471,7 +481,9 @@ def print_table(res: dict) -> None:
             for key, v in by_key.items():
                 if kind == "length_error_pct":
                     print(
-                        f"    {key:<24} truths {v['truths']:4d} mean {v['mean']:6.1f} % max {v['max']:6.1f} %"
+                        f"    {key:<24} truths {v['truths']:4d} mean {v['mean']:6.1f} % median "
+                        f"{v['median']:5.1f} % max {v['max']:6.1f} %; signed mean "
+                        f"{v['signed_mean']:+5.1f} % median {v['signed_median']:+5.1f} %"
                     )
                 else:
                     print(

@@ -14,8 +14,12 @@ millimetre-level bounds". Here:
   ``max_edge_mm``) gives one spine per piece;
 * :func:`fuse_curve` projects every point onto the spine (arc length), averages the points
   in ``step_mm`` bins (information-weighted, ``(sum W_i)^-1 sum W_i X_i`` with
-  ``W_i = Sigma_i^-1``, or plainly for the baseline), fills short empty bins, smooths
-  lightly, places the ends at the chains' free ends and resamples at ``step_mm``;
+  ``W_i = Sigma_i^-1``, or plainly for the baseline), fills short empty bins and bridges
+  stretches a chain runs through unlifted (a face seen edge-on), smooths lightly, places the
+  ends at the chains' free ends -- the views' copies first brought into register along the
+  curve (:func:`view_end_offsets`) -- and resamples at ``step_mm``. A spine is not allowed
+  to carry two defects: chains of one view side by side along it (touching defects) are
+  ordered again, and it is cut where it passes from one defect to another at a junction;
 * :func:`curve_bound` turns per-vertex covariances into the records-v1 ``sigma_mm`` and
   ``bound95_mm``: inner vertices count only the error across the curve (the distance to a
   curve ignores the along-curve component), the two end vertices their full error.
@@ -47,6 +51,7 @@ __all__ = [
     "curve_bound",
     "fuse_curve",
     "order_along_curve",
+    "view_end_offsets",
 ]
 
 #: A chain's free end is trusted to place the curve's end when its sigma along the curve is
@@ -75,6 +80,12 @@ class PointSet:
         Mean segmenter probability of the chain's mask component.
     key : int
         Identifier of the chain (links refer to it).
+    unseen_after : (n,) bool or None
+        True where the chain runs on, in the image, from this point to the next through
+        pixels that gave no 3-D point (their rays meet the surface at grazing incidence or
+        not at all: a face seen edge-on). The defect is continuous there (the mask says so)
+        even when the two points are farther apart than any gap the fusion fills, so the
+        fused curve bridges it (:func:`fuse_curve`, ``bridge_max_mm``). None: nowhere.
     """
 
     view: str
@@ -85,6 +96,7 @@ class PointSet:
     free_ends: tuple[bool, bool] = (True, True)
     probability: float | None = None
     key: int = 0
+    unseen_after: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.points_mm)
@@ -189,7 +201,12 @@ def cluster_point_sets(
 
 # --------------------------------------------------------------------------- ordering
 def order_along_curve(
-    points_mm: Any, *, weights: Any | None = None, voxel_mm: float = 0.5, max_edge_mm: float = 3.0
+    points_mm: Any,
+    *,
+    weights: Any | None = None,
+    voxel_mm: float = 0.5,
+    max_edge_mm: float = 3.0,
+    links: Any | None = None,
 ) -> list[np.ndarray]:
     """Spines of a cloud of points sampled along one or more curves.
 
@@ -202,6 +219,10 @@ def order_along_curve(
         Points are first pooled in cubes of this size (their weighted mean).
     max_edge_mm : float
         Longest edge of the spanning tree: farther pieces give separate spines.
+    links : (m, 2) int, optional
+        Pairs of point indices known to be joined along the curve whatever their distance
+        (a stretch of the curve that no view lifted, :attr:`PointSet.unseen_after`): their
+        voxels are joined by an edge of the tree's graph.
 
     Returns
     -------
@@ -225,7 +246,11 @@ def order_along_curve(
     m = len(cent)
     if m == 1:
         return [cent]
-    pairs = cKDTree(cent).query_pairs(r=max_edge_mm, output_type="ndarray")
+    pairs = cKDTree(cent).query_pairs(r=max_edge_mm, output_type="ndarray").reshape(-1, 2)
+    if links is not None and len(links):
+        lk = inv[np.asarray(links, dtype=np.int64).reshape(-1, 2)]
+        lk = np.sort(lk[lk[:, 0] != lk[:, 1]], axis=1)
+        pairs = np.unique(np.vstack([np.sort(pairs, axis=1), lk]), axis=0)
     if len(pairs) == 0:
         return [cent[i : i + 1] for i in range(m)]
     w = np.linalg.norm(cent[pairs[:, 0]] - cent[pairs[:, 1]], axis=1) + 1e-9
@@ -297,6 +322,9 @@ def fuse_curve(
     smoothing_bins: float = 1.0,
     fill_gap_mm: float = 3.0,
     max_rounds: int = 8,
+    bridge_max_mm: float = 0.0,
+    bridge_sigma_fraction: float = 0.1,
+    max_chain_overlap_mm: float = 1.5,
 ) -> list[FusedCurve]:
     """Fuse the point sets of one defect into ordered, resampled polylines.
 
@@ -320,6 +348,21 @@ def fuse_curve(
     max_rounds : int
         Points farther than ``max_offset_mm`` from every spine found so far are ordered
         again, up to this many times (a branch off the main curve becomes its own curve).
+    bridge_max_mm : float
+        Two consecutive points of one set with an unseen stretch between them
+        (:attr:`PointSet.unseen_after`) at most this far apart are joined through it even
+        beyond ``max_edge_mm`` / ``fill_gap_mm``: the curve crosses the stretch on the chord
+        (0: never).
+    bridge_sigma_fraction : float
+        The vertices on such a bridge get an isotropic 1-sigma of this fraction of its
+        length added to their covariance (how far the unseen curve may leave the chord).
+    max_chain_overlap_mm : float
+        Two chains of one view whose points run side by side along one spine for longer
+        than this are two defects (one view sees one defect as one chain, or as pieces
+        one after the other): the one farther from the spine is left for a later spine
+        (:func:`_defer_parallel_chains`; 0: off). Like the junction cuts
+        (:func:`_junction_cuts`) and the registration of the views' ends, hybrid
+        (``weighted``) only: the baseline keeps the paper's plain fusion.
 
     Returns
     -------
@@ -340,48 +383,186 @@ def fuse_curve(
     out: list[FusedCurve] = []
     used = np.zeros(len(P), dtype=bool)
     w = 1.0 / tr if weighted else np.ones(len(P))
+    bridges = _bridge_pairs(sets, start, P, bridge_max_mm)
     # Round after round: a cluster can hold a branch (two defects that touch, a side
     # scratch) that lies off the first spine; what no spine took is ordered again.
     for _ in range(max_rounds):
         left = np.flatnonzero(~used)
         if len(left) < 2:
             break
+        where = np.full(len(P), -1, dtype=np.int64)
+        where[left] = np.arange(len(left))
+        lk = where[bridges] if len(bridges) else bridges
+        lk = lk[np.all(lk >= 0, axis=1)] if len(lk) else lk
         spines = order_along_curve(
-            P[left], weights=w[left], voxel_mm=voxel_mm, max_edge_mm=max_edge_mm
+            P[left], weights=w[left], voxel_mm=voxel_mm, max_edge_mm=max_edge_mm, links=lk
         )
         progress = False
         for spine in spines:
             s_all, d_all = _project(P, spine)
             near = (d_all <= max_offset_mm) & ~used
+            if weighted:  # the baseline keeps the paper's plain fusion
+                near = _defer_parallel_chains(
+                    near, s_all, d_all, member, sets, max_chain_overlap_mm
+                )
             if near.sum() < 2:
                 continue
             used |= near
             progress = True
-            lo_s, hi_s = _curve_ends(s_all, near, sets, start, C, spine, weighted)
-            near &= (s_all >= lo_s - 1e-9) & (s_all <= hi_s + 1e-9)
-            idx = np.flatnonzero(near)
-            if len(idx) < 2:
-                continue
-            out += _bin_curve(
-                P[idx],
-                C[idx],
-                src[idx],
-                s_all[idx],
-                lo_s,
-                hi_s,
-                cls,
-                weighted,
-                step_mm,
-                smoothing_bins,
-                fill_gap_mm,
-                sets,
-                member[idx],
-                probs,
-            )
+            cuts = _junction_cuts(near, s_all, member, sets, start) if weighted else []
+            edges = [-np.inf, *cuts, np.inf]
+            for a_s, b_s in zip(edges[:-1], edges[1:], strict=True):
+                part = near & (s_all >= a_s) & (s_all < b_s)
+                if part.sum() < 2:
+                    continue
+                lo_s, hi_s = _curve_ends(s_all, part, sets, start, C, spine, weighted)
+                part &= (s_all >= lo_s - 1e-9) & (s_all <= hi_s + 1e-9)
+                idx = np.flatnonzero(part)
+                if len(idx) < 2:
+                    continue
+                spans = [
+                    (float(min(s_all[a], s_all[b])), float(max(s_all[a], s_all[b])))
+                    for a, b in bridges
+                    if part[a] and part[b]
+                ]
+                out += _bin_curve(
+                    P[idx],
+                    C[idx],
+                    src[idx],
+                    s_all[idx],
+                    lo_s,
+                    hi_s,
+                    cls,
+                    weighted,
+                    step_mm,
+                    smoothing_bins,
+                    fill_gap_mm,
+                    sets,
+                    member[idx],
+                    probs,
+                    spans,
+                    bridge_sigma_fraction,
+                )
         if not progress:
             break
     out.sort(key=lambda c: -c.length_mm)
     return out
+
+
+def _junction_cuts(
+    near: np.ndarray,
+    s: np.ndarray,
+    member: np.ndarray,
+    sets: Sequence[PointSet],
+    start: np.ndarray,
+    *,
+    max_step_mm: float = 2.0,
+    cover_mm: float = 1.0,
+) -> list[float]:
+    """Arc lengths where a spine passes from one defect to another at a junction.
+
+    The spanning tree's longest path can run up one defect and down another where
+    defects of one class cross or fan out from one spot. A view then shows the spine's
+    stretch as two chains one after the other that meet at a junction of the skeleton
+    (a chain end that is not free: the skeleton saw the branches there and did not pair
+    them as one line). The spine is cut there when no chain of any view runs through the
+    spot (``cover_mm`` either side): a defect that one view shows whole is not cut.
+
+    Returns
+    -------
+    list of float
+        Sorted arc lengths along the spine.
+    """
+    info = {}
+    for k in np.unique(member[near]):
+        k = int(k)
+        sel = near & (member == k)
+        if sel.sum() < 2:
+            continue
+        ends = (int(start[k]), int(start[k] + len(sets[k]) - 1))
+        lo, hi = float(s[sel].min()), float(s[sel].max())
+        # Which of the chain's ends lies at the low / high side along the spine.
+        low_first = s[ends[0]] <= s[ends[1]]
+        free_lo = sets[k].free_ends[0 if low_first else 1]
+        free_hi = sets[k].free_ends[1 if low_first else 0]
+        info[k] = (lo, hi, free_lo, free_hi)
+    cuts = []
+    keys = sorted(info, key=lambda k: info[k][0])
+    for a in keys:
+        for b in keys:
+            if a == b or sets[a].view != sets[b].view:
+                continue
+            lo_a, hi_a, _, free_hi_a = info[a]
+            lo_b, _, free_lo_b, _ = info[b]
+            if not (0.0 <= lo_b - hi_a <= max_step_mm) or (free_hi_a and free_lo_b):
+                continue
+            cut = 0.5 * (hi_a + lo_b)
+            through = any(v[0] <= cut - cover_mm and v[1] >= cut + cover_mm for v in info.values())
+            if not through:
+                cuts.append(cut)
+    return sorted(set(cuts))
+
+
+def _defer_parallel_chains(
+    near: np.ndarray,
+    s: np.ndarray,
+    d: np.ndarray,
+    member: np.ndarray,
+    sets: Sequence[PointSet],
+    max_overlap_mm: float,
+) -> np.ndarray:
+    """``near`` without the chains that run beside another chain of the same view.
+
+    Two defects of one class that touch (share an end and diverge by less than the spine's
+    ``max_offset_mm``) fall into one cluster and onto one spine; a view that sees them
+    apart has two chains there, side by side along the spine, where one defect gives one
+    chain or pieces one after the other. Of two chains of one view whose stretches along
+    the spine overlap by more than ``max_overlap_mm``, the one with the larger median
+    distance from the spine is taken out of this spine's points (it is ordered again in
+    the next round, its own curve).
+    """
+    if max_overlap_mm <= 0:
+        return near
+    span: dict[int, tuple[float, float, float]] = {}
+    for k in np.unique(member[near]):
+        sel = near & (member == k)
+        if sel.sum() >= 2:
+            span[int(k)] = (float(s[sel].min()), float(s[sel].max()), float(np.median(d[sel])))
+    drop: set[int] = set()
+    keys = sorted(span, key=lambda k: span[k][2])  # best fitting first
+    for i, a in enumerate(keys):
+        for b in keys[i + 1 :]:
+            if a in drop or b in drop or sets[a].view != sets[b].view:
+                continue
+            overlap = min(span[a][1], span[b][1]) - max(span[a][0], span[b][0])
+            if overlap > max_overlap_mm:
+                drop.add(b)
+    if not drop:
+        return near
+    return near & ~np.isin(member, sorted(drop))
+
+
+def _bridge_pairs(
+    sets: Sequence[PointSet], start: np.ndarray, P: np.ndarray, bridge_max_mm: float
+) -> np.ndarray:
+    """(m, 2) int: indices into the pooled points of the consecutive points of one set with
+    an unseen stretch between them, at most ``bridge_max_mm`` apart."""
+    out = []
+    if bridge_max_mm > 0:
+        for k, st in enumerate(sets):
+            if st.unseen_after is None:
+                continue
+            u = np.asarray(st.unseen_after, dtype=bool).reshape(-1)
+            if u.shape != (len(st),):
+                raise ValueError(
+                    f"unseen_after of the {st.view!r} point set has {u.size} entries, "
+                    f"expected one per point ({len(st)})"
+                )
+            j = np.flatnonzero(u[:-1])
+            a, b = int(start[k]) + j, int(start[k]) + j + 1
+            ok = np.linalg.norm(P[b] - P[a], axis=1) <= bridge_max_mm
+            out.append(np.column_stack([a[ok], b[ok]]))
+    return np.vstack(out).astype(np.int64) if out else np.zeros((0, 2), dtype=np.int64)
 
 
 def _spine_tangent(spine: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -407,17 +588,19 @@ def _curve_ends(
     """Where the fused curve starts and ends along its spine.
 
     Each chain with a free end proposes that end, with its variance along the curve.
-    Proposals much less certain than the best one (:data:`END_TRUST` times, at least
-    0.3 mm) are not trusted;
-    of the trusted ones, the outermost wins (a view that sees less of the defect, e.g.
-    part of it occluded, stops early), averaged by inverse variance with the others that
-    agree with it within 3 sigma. Without a free end, the outermost point.
+    The views' proposals are first brought into register (:func:`view_end_offsets`: each
+    view's copy of the defect is displaced along the curve by its own calibration error,
+    so two views that both see both ends see them shifted the same way). Proposals much
+    less certain than the best one (:data:`END_TRUST` times, at least 0.3 mm) are then not
+    trusted; of the trusted ones, the outermost wins (a view that sees less of the defect,
+    e.g. part of it occluded, stops early), averaged by inverse variance with the others
+    that agree with it within 3 sigma. Without a free end, the outermost point.
     """
     s_in = s_all[near]
     lo, hi = float(s_in.min()), float(s_in.max())
     if not weighted:
         return lo, hi
-    cands: dict[str, list[tuple[float, float]]] = {"lo": [], "hi": []}
+    cands: dict[str, list[tuple[float, float, str]]] = {"lo": [], "hi": []}
     for k, st in enumerate(sets):
         g = [int(start[k]), int(start[k] + len(st) - 1)]
         ok = [bool(st.free_ends[0] and near[g[0]]), bool(st.free_ends[1] and near[g[1]])]
@@ -429,10 +612,11 @@ def _curve_ends(
                 continue
             t = _spine_tangent(spine, s_all[g[e] : g[e] + 1])[0]
             var = float(t @ C[g[e]] @ t)
-            cands[side].append((float(s_all[g[e]]), max(var, 1e-8)))
+            cands[side].append((float(s_all[g[e]]), max(var, 1e-8), st.view))
+    shift = view_end_offsets({side: [(v, s, var) for s, var, v in c] for side, c in cands.items()})
     out = []
     for side, default in (("lo", lo), ("hi", hi)):
-        c = cands[side]
+        c = [(s - shift.get(v, 0.0), var) for s, var, v in cands[side]]
         if not c:
             out.append(default)
             continue
@@ -446,6 +630,70 @@ def _curve_ends(
     if out[1] <= out[0]:
         return lo, hi
     return out[0], out[1]
+
+
+def view_end_offsets(
+    proposals: dict[str, Sequence[tuple[str, float, float]]], *, max_sigmas: float = 3.0
+) -> dict[str, float]:
+    """Along-curve displacement of each view's copy of one defect, from its end proposals.
+
+    Each view lifts the defect with its own camera's calibration error, which moves its
+    copy of the curve rigidly by a few tenths of a millimetre; along the curve nothing in
+    the points shows it, but the ends do. When two views both see both ends and one view's
+    ends both lie beyond the other's on the *same* side (shifted, not shorter), the
+    smaller of the two end differences is their relative displacement; what one end
+    differs beyond it is the view seeing less there (an occlusion), which the outermost
+    rule of the extent keeps. A difference larger than ``max_sigmas`` times the two ends'
+    combined sigma along the curve is not a calibration shift and is left alone.
+
+    The offsets are then split between the views by their information (inverse mean end
+    variance; they sum to zero, weighted): the curve's ends land where the
+    information-weighted mean of the views puts them, and its length is the views'
+    common length rather than that of their overlap or their union.
+
+    Parameters
+    ----------
+    proposals : {"lo": [(view, s_mm, var_mm2), ...], "hi": [...]}
+        Free-end proposals on each side, arc length along the spine and variance along it.
+    max_sigmas : float
+
+    Returns
+    -------
+    dict of view name to float
+        The offset (mm along the spine) to subtract from each view's proposals; views
+        without both ends are not in it.
+    """
+    ends: dict[str, dict[str, tuple[float, float]]] = {}
+    for side, sign in (("lo", -1.0), ("hi", 1.0)):
+        for view, s, var in proposals.get(side, ()):
+            cur = ends.setdefault(view, {}).get(side)
+            if cur is None or sign * s > sign * cur[0]:  # the view's outermost end
+                ends[view][side] = (float(s), float(var))
+    views = sorted(v for v, e in ends.items() if "lo" in e and "hi" in e)
+    if len(views) < 2:
+        return {}
+    rows, rhs = [], []
+    for i, a in enumerate(views):
+        for b in views[i + 1 :]:
+            d_lo = ends[a]["lo"][0] - ends[b]["lo"][0]
+            d_hi = ends[a]["hi"][0] - ends[b]["hi"][0]
+            if d_lo * d_hi <= 0:
+                continue  # one is longer at both ends or equal: a visibility difference
+            d = float(np.sign(d_lo) * min(abs(d_lo), abs(d_hi)))
+            var = 0.5 * sum(ends[v][s][1] for v in (a, b) for s in ("lo", "hi"))
+            if abs(d) > max_sigmas * np.sqrt(var):
+                continue
+            row = np.zeros(len(views))
+            row[i], row[views.index(b)] = 1.0, -1.0
+            rows.append(row)
+            rhs.append(d)
+    if not rows:
+        return {}
+    info = np.array([2.0 / (ends[v]["lo"][1] + ends[v]["hi"][1]) for v in views])
+    A = np.vstack([*rows, info / info.sum()])
+    b = np.r_[rhs, 0.0]
+    x = np.linalg.lstsq(A, b, rcond=None)[0]
+    return {v: float(x[i]) for i, v in enumerate(views)}
 
 
 def _bin_curve(
@@ -463,6 +711,8 @@ def _bin_curve(
     sets: Sequence[PointSet],
     member: np.ndarray,
     probs: list[float],
+    bridge_spans: Sequence[tuple[float, float]] = (),
+    bridge_sigma_fraction: float = 0.1,
 ) -> list[FusedCurve]:
     total = hi_s - lo_s
     nb = max(1, int(np.ceil(total / step - 1e-9)))
@@ -497,16 +747,21 @@ def _bin_curve(
     for k, m in zip(b, member, strict=True):
         views_of_bin[k].add(sets[m].view)
 
-    # Split at long gaps, fill short ones.
+    # Split at long gaps, fill short ones and those a bridge spans (an unseen stretch).
     pieces = []
     gap_bins = max(1, int(np.floor(fill_gap_mm / max(width, 1e-12))))
     cur: list[int] = []
+    bridged: list[tuple[int, int]] = []  # (last bin before, first bin after) of a bridge
     run = 0
     for k in range(nb):
         if filled[k]:
             if cur and run > gap_bins:
-                pieces.append(cur)
-                cur = []
+                s_a, s_b = sbar[cur[-1]], sbar[k]
+                if any(lo <= s_a + width and hi >= s_b - width for lo, hi in bridge_spans):
+                    bridged.append((cur[-1], k))
+                else:
+                    pieces.append(cur)
+                    cur = []
             cur.append(k)
             run = 0
         else:
@@ -521,12 +776,14 @@ def _bin_curve(
         Ck = Cbar[ks]
         srck = bin_src[ks]
         views = sorted(set().union(*(views_of_bin[k] for k in ks)))
-        # Ends: the extent of the points along the spine within this piece.
+        # Ends: the curve's extent (``lo_s``, ``hi_s``: the chains' free ends, which can lie
+        # a little beyond the points once the views are in register) at its two outer
+        # ends; at a gap that splits it, the extent of the points of the piece.
         first_lo = lo_s + ks[0] * width
         last_hi = lo_s + (ks[-1] + 1) * width
         s_in = s[(b >= ks[0]) & (b <= ks[-1])]
-        s_lo = max(first_lo, float(s_in.min()))
-        s_hi = min(last_hi, float(s_in.max()))
+        s_lo = lo_s if piece is pieces[0] else max(first_lo, float(s_in.min()))
+        s_hi = hi_s if piece is pieces[-1] else min(last_hi, float(s_in.max()))
         if len(ks) >= 2:
             t0 = Xk[1] - Xk[0]
             t1 = Xk[-1] - Xk[-2]
@@ -538,6 +795,12 @@ def _bin_curve(
             Ck = np.concatenate([Ck[:1], Ck, Ck[-1:]])
             srck = np.r_[srck[:1], srck, srck[-1:]]
             sk = np.r_[s_lo, sk, s_hi]
+        # Bridged gaps: vertices on the chord (before smoothing, so that it runs over
+        # evenly spaced vertices). Xk has the start vertex before the bins' vertices.
+        first = 1 if len(ks) >= 2 else 0
+        pos = {int(k): i + first for i, k in enumerate(ks)}
+        gaps = [(pos[i], pos[j]) for i, j in bridged if i in pos and j in pos]
+        Xk, Ck, srck = _fill_bridges(Xk, Ck, srck, gaps, step, bridge_sigma_fraction)
         # Smooth the inner vertices lightly.
         if smoothing_bins > 0 and len(Xk) > 4:
             sm = gaussian_filter1d(Xk, smoothing_bins, axis=0, mode="nearest")
@@ -546,6 +809,40 @@ def _bin_curve(
         prob = float(np.mean(probs)) if probs else None
         out.append(FusedCurve(cls, poly, Cp, tuple(str(v) for v in srcp), tuple(views), prob))
     return out
+
+
+def _fill_bridges(
+    X: np.ndarray,
+    C: np.ndarray,
+    src: np.ndarray,
+    gaps: Sequence[tuple[int, int]],
+    step: float,
+    sigma_fraction: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vertices every ``step`` on the chord of each bridged gap ``(i, j)`` (vertex indices),
+    with the covariances interpolated between its ends plus an isotropic
+    ``(sigma_fraction * chord length)^2``; sources from the nearer end."""
+    if not gaps:
+        return X, C, src
+    Xs, Cs, ss = [], [], []
+    prev = 0
+    for i, j in sorted(gaps):
+        Xs.append(X[prev : i + 1])
+        Cs.append(C[prev : i + 1])
+        ss.append(src[prev : i + 1])
+        g = float(np.linalg.norm(X[j] - X[i]))
+        n = int(np.ceil(g / step - 1e-9))
+        if n >= 2:
+            f = (np.arange(1, n) / n)[:, None]
+            Xs.append(X[i] + f * (X[j] - X[i]))
+            extra = (sigma_fraction * g) ** 2 * np.eye(3)
+            Cs.append((1 - f[:, :, None]) * C[i] + f[:, :, None] * C[j] + extra)
+            ss.append(np.where(f[:, 0] < 0.5, src[i], src[j]))
+        prev = i + 1
+    Xs.append(X[prev:])
+    Cs.append(C[prev:])
+    ss.append(src[prev:])
+    return np.vstack(Xs), np.concatenate(Cs), np.concatenate(ss)
 
 
 def _resample(

@@ -40,7 +40,7 @@ extent and anchor the single-view points of the defect.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Protocol
 
@@ -93,6 +93,7 @@ __all__ = [
     "ViewChains",
     "ViewInput",
     "extract_chains",
+    "foreshortening",
     "lift_defects",
 ]
 
@@ -179,6 +180,18 @@ class LiftingSettings:
         Light smoothing along the fused curve (Gaussian sigma in vertices).
     max_edge_mm, fill_gap_mm : float
         Largest gap bridged inside one curve (larger gaps split it).
+    bridge_max_mm : float
+        Largest stretch of a chain that gave no 3-D point (its pixels' rays meet the
+        surface at grazing incidence or not at all: a face seen edge-on) that is bridged on
+        the chord when it is longer than ``fill_gap_mm``: the chain is continuous in the
+        image, so the defect is (0: split there as any other gap).
+    bridge_sigma_fraction : float
+        1-sigma added (isotropic) to the vertices of such a bridge, as a fraction of its
+        length: how far the unseen curve may run from the chord.
+    max_chain_overlap_mm : float
+        Two chains of one view that run side by side along one fused curve for longer than
+        this are two defects that touch (:func:`.fusion.fuse_curve`): the one farther from
+        the curve becomes its own record (0: off).
     model_sigma_mm : float
         Isotropic 1-sigma for centreline localisation not in Eq. (6).
     anchor_residual_sigma_mm : float
@@ -222,6 +235,11 @@ class LiftingSettings:
     seam_guided : tuple of str
         Classes whose centrelines are sought along the CAD seams first (missing welds:
         :mod:`.guided`).
+    foreshortened_caps : bool
+        Place the round-capped ends of scratch chains with the image scale along and
+        across the chain at the end (from the CAD), not the mask's width alone
+        (:func:`foreshortening`): on an obliquely seen surface the cap's length in the
+        image differs from its width.
     align_cad : bool
         Hybrid: register the CAD to each view's image (``ViewInput.image``) when the views
         carry images and a mask has defect pixels; single-view points are then ray cast
@@ -256,6 +274,9 @@ class LiftingSettings:
     smoothing_bins: float = 1.0
     max_edge_mm: float = 3.0
     fill_gap_mm: float = 3.0
+    bridge_max_mm: float = 8.0
+    bridge_sigma_fraction: float = 0.1
+    max_chain_overlap_mm: float = 1.5
     model_sigma_mm: float = 0.03
     anchor_residual_sigma_mm: float = 0.08
     capture_anchor_sigma_mm: float = 0.2
@@ -273,6 +294,7 @@ class LiftingSettings:
     end_sigma_px: float = 1.5
     end_match_mm: float = 6.0
     tangent_reach_px: float = 8.0
+    foreshortened_caps: bool = True
     align_cad: bool = True
     triangulate_aligned: bool = False
     alignment: AlignmentSettings = field(default_factory=AlignmentSettings)
@@ -446,12 +468,14 @@ def extract_chains(
         guides = None
         if settings.seam_guided and surface.seams and np.any(v.mask == 2):
             guides = {name: seam_guides(v.camera, surface) for name in settings.seam_guided}
+        sk = settings.skeleton.scaled(scale)
         chains = mask_chains(
             v.mask,
-            settings=settings.skeleton.scaled(scale),
+            settings=sk,
             probability=v.probability,
             guides=guides,
             guide_search_mm=settings.search_radius_mm,
+            cap_scale=foreshortening(v.camera, surface) if settings.foreshortened_caps else None,
         )
         hits = [surface.cast_from_camera(c.pixels, v.camera) for c in chains]
         pose = v.cad_pose
@@ -462,6 +486,47 @@ def extract_chains(
         )
         out.append(ViewChains(name, v.camera, chains, hits, posed, pose))
     return out
+
+
+def foreshortening(
+    camera: Camera, surface: CadSurface
+) -> Callable[[np.ndarray, np.ndarray, float], float]:
+    """The image's anisotropy at a chain end, from the CAD: for ``mask_chains(cap_scale=)``.
+
+    A scratch's mask ends in a round cap of the scratch's half-width *on the part*; on a
+    surface seen obliquely the image scale along the chain and across it differ
+    (foreshortening by ``cos(incidence)`` in the direction of the tilt), so the cap is
+    ``half_px * r`` pixels long along the chain, where ``half_px`` is the mask's half-width
+    across it and ``r = (mm per px across) / (mm per px along)``. ``r`` comes from the CAD
+    hits of pixels two half-widths (at least 2 px) along and across the chain at the end;
+    it is 1 (isotropic) where they do not all hit one face (an edge, a silhouette).
+
+    Returns
+    -------
+    callable ``(pixel (2,), direction (2,), half_px) -> r``
+        ``pixel`` raw, ``direction`` the chain's unit direction out of the end.
+    """
+
+    def ratio(pixel: np.ndarray, direction: np.ndarray, half_px: float) -> float:
+        t = np.asarray(direction, dtype=np.float64)
+        t = t / max(float(np.linalg.norm(t)), 1e-12)
+        n = np.array([-t[1], t[0]])
+        a = max(2.0, 2.0 * float(half_px))
+        probe = np.asarray(pixel, dtype=np.float64) + np.array(
+            [[0.0, 0.0], [-a, 0.0], [0.0, a], [0.0, -a]]
+        ) @ np.vstack([t, n])
+        hits = surface.cast_from_camera(probe, camera)
+        if not hits.hit.all():
+            return 1.0
+        faces = surface.triangle_face[hits.triangle_ids]
+        if np.any(faces != faces[0]):
+            return 1.0
+        X = hits.points_mm
+        along = float(np.linalg.norm(X[1] - X[0])) / a
+        across = float(np.linalg.norm(X[2] - X[3])) / (2.0 * a)
+        return across / along if along > 0 else 1.0
+
+    return ratio
 
 
 # --------------------------------------------------------------------------- hybrid
@@ -962,12 +1027,18 @@ def _reanchor(
 
 
 def _point_sets(lifted: list[_Lifted]) -> tuple[list[PointSet], list[int]]:
-    """PointSets of the lifted points (chains with no lifted point are left out)."""
+    """PointSets of the lifted points (chains with no lifted point are left out).
+
+    Where a chain runs on through pixels that gave no point (grazing incidence, a face
+    seen edge-on), the point before them is marked ``unseen_after``: the fusion bridges
+    the stretch instead of splitting the defect there.
+    """
     sets, owner = [], []
     for i, L in enumerate(lifted):
         ok = L.source != ""
         if not ok.any():
             continue
+        kept = np.flatnonzero(ok)
         sets.append(
             PointSet(
                 L.view,
@@ -978,6 +1049,7 @@ def _point_sets(lifted: list[_Lifted]) -> tuple[list[PointSet], list[int]]:
                 _free_ends_kept(L.chain.free_ends, ok),
                 L.chain.probability,
                 key=i,
+                unseen_after=np.r_[np.diff(kept) > 1, False],
             )
         )
         owner.append(i)
@@ -1024,6 +1096,9 @@ def _lift_hybrid(
             max_edge_mm=settings.max_edge_mm,
             smoothing_bins=settings.smoothing_bins,
             fill_gap_mm=settings.fill_gap_mm,
+            bridge_max_mm=settings.bridge_max_mm,
+            bridge_sigma_fraction=settings.bridge_sigma_fraction,
+            max_chain_overlap_mm=settings.max_chain_overlap_mm,
         )
     return curves
 

@@ -30,7 +30,7 @@ junction-pairing aware, so the walk is written here on numpy and OpenCV labellin
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -512,13 +512,21 @@ def resample_chain(points: Any, step_px: float, smoothing_px: float = 0.0) -> np
 
 
 def _extend_end(
-    pts: np.ndarray, mask: np.ndarray, half: float, cap: str, step: float
+    pts: np.ndarray,
+    mask: np.ndarray,
+    half: float,
+    cap: str,
+    step: float,
+    cap_scale: Callable[[np.ndarray, np.ndarray], float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """The straightened last point of a chain and the new end beyond it (or None).
 
     The end's direction is a line fitted to the chain a little back from the end (thinning
     bends the last half-width of a skeleton towards a corner); the last point is replaced
-    by its projection onto that line, and the march along the line starts there.
+    by its projection onto that line, and the march along the line starts there. A round
+    cap ends ``half * cap_scale(end, direction)`` short of the mask boundary (the factor
+    clipped to [1/4, 4]; 1 without ``cap_scale``); that can lie behind the straightened end
+    (at most half the chain back), and the new end is then inside the chain.
     """
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     total = float(seg.sum())
@@ -550,7 +558,14 @@ def _extend_end(
         s_in = k
     else:
         s_b = s_in
-    target = s_b - (half if cap == "round" else 0.0)
+    r = 1.0
+    if cap == "round" and cap_scale is not None and half > 0:
+        r = float(np.clip(cap_scale(end, u), 0.25, 4.0))
+    target = s_b - (half * r if cap == "round" else 0.0)
+    if r > 1.0 and target < -0.3:
+        # A cap longer in the image than wide (foreshortening across the chain): the
+        # skeleton reaches into it, so the end moves back along the chain.
+        return end, end + max(target, -total / 2.0) * u
     if target <= 0.3:
         return end, None
     return end, end + target * u
@@ -564,6 +579,7 @@ def mask_chains(
     classes: Mapping[str, int] = CLASS_IDS,
     guides: Mapping[str, Sequence[Any]] | None = None,
     guide_search_mm: float = 2.0,
+    cap_scale: Callable[[np.ndarray, np.ndarray, float], float] | None = None,
 ) -> list[PixelChain]:
     """Centreline chains of every defect in a class mask.
 
@@ -580,6 +596,12 @@ def mask_chains(
         (:func:`~inspection.weld.lifting.guided.guided_chain`); the skeleton is the fallback.
     guide_search_mm : float
         The CAD tolerance for the guided search, mm.
+    cap_scale : callable ``(pixel (2,), direction (2,), half_px) -> float``, optional
+        The image's anisotropy at a chain end: (mm per px across the chain) / (mm per px
+        along it), ``pixel`` raw, ``direction`` the unit direction out of the end. A round
+        cap is a half-width long *on the part*, so it is ``half_px`` times this long in the
+        image (:func:`~inspection.weld.lifting.pipeline.foreshortening` computes it from
+        the CAD). Default 1: the image scale taken as the same in all directions.
 
     Returns
     -------
@@ -654,7 +676,21 @@ def mask_chains(
                             else hw[: max(3, len(hw) // 4)]
                         )
                         half = max(0.0, float(np.median(tail)) - 0.5)
-                        last, new = _extend_end(seq, crop, half, end_cap, 0.25)
+                        scale = None
+                        if cap_scale is not None:
+                            shift = np.array([xa, ya], dtype=np.float64) + origin
+
+                            def scale(p, u, shift=shift, half=half):
+                                return cap_scale(p + shift, u, half)
+
+                        last, new = _extend_end(seq, crop, half, end_cap, 0.25, scale)
+                        outward = seq[-1] - seq[max(0, len(seq) - 4)]
+                        if new is not None and np.dot(new - last, outward) < 0:
+                            # Moved back: the points beyond the new end go.
+                            behind = (seq - new) @ (last - new) < 0
+                            seq = np.vstack([seq[behind], new])
+                            pts = seq if which == 1 else seq[::-1]
+                            continue
                         if which == 1:
                             pts = np.vstack([pts[:-1], last] + ([new] if new is not None else []))
                         else:

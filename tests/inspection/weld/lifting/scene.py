@@ -77,6 +77,34 @@ def draw_mask(
     return mask
 
 
+def capsule_mask(
+    camera: Camera, surface: CadSurface, a, b, radius_mm: float, *, value: int = 1
+) -> np.ndarray:
+    """Class mask of a straight defect from ``a`` to ``b`` (mm, on the surface) as the part
+    shows it: every pixel whose ray meets the surface within ``radius_mm`` of the segment
+    (round caps of that radius *on the part*, foreshortened in the image like the rest)."""
+    from inspection.weld.camera import pixel_rays
+
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    w, h = camera.image_size
+    q = project_points(np.vstack([a, b]), camera)
+    pad = 40
+    x0, y0 = np.maximum(np.floor(q.min(axis=0)) - pad, 0).astype(int)
+    x1, y1 = np.minimum(np.ceil(q.max(axis=0)) + pad, [w - 1, h - 1]).astype(int)
+    gx, gy = np.meshgrid(np.arange(x0, x1 + 1, dtype=float), np.arange(y0, y1 + 1, dtype=float))
+    px = np.column_stack([gx.ravel(), gy.ravel()])
+    o, d = pixel_rays(px, camera)
+    hits = surface.cast(o, d)
+    X = hits.points_mm
+    ab = b - a
+    t = np.clip(((X - a) @ ab) / (ab @ ab), 0.0, 1.0)
+    dist = np.linalg.norm(X - (a + t[:, None] * ab), axis=1)
+    on = hits.hit & (dist <= radius_mm)
+    mask = np.zeros((h, w), np.uint8)
+    mask[px[on, 1].astype(int), px[on, 0].astype(int)] = value
+    return mask
+
+
 def edge_curve(step: float = 0.1) -> np.ndarray:
     """A curve over the top-front edge: 12 mm on the top towards the front, 10 mm down the front."""
     top = np.array([[46.0 + 0.1 * s, 12.0 - s, BOX[2]] for s in np.arange(0.0, 12.0 + 1e-9, step)])

@@ -1,0 +1,236 @@
+"""Fusion of the views' point sets into one curve: extent, registration of the views'
+copies along the curve, and bridges over stretches no view lifted."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from inspection.metrics.weld3d import polyline_length_mm
+from inspection.weld.lifting import LiftingSettings, RayCastLifter, ViewInput, lift_defects
+from inspection.weld.lifting.fusion import PointSet, fuse_curve, view_end_offsets
+from inspection.weld.lifting.uncertainty import CalibrationSigma
+from tests.inspection.weld.lifting.scene import BOX, draw_mask
+
+
+def _line(x0: float, x1: float, step: float = 0.1) -> np.ndarray:
+    x = np.arange(x0, x1 + 1e-9, step)
+    return np.column_stack([x, np.full_like(x, 20.0), np.zeros_like(x)])
+
+
+def _set(view: str, pts: np.ndarray, sigma: float = 0.2, **kw) -> PointSet:
+    C = np.broadcast_to(np.eye(3) * sigma**2, (len(pts), 3, 3)).copy()
+    return PointSet(view, "scratch", pts, C, ("ray_cast",) * len(pts), **kw)
+
+
+# --------------------------------------------------------------------------- registration
+def test_two_copies_shifted_along_the_curve_give_the_common_length_not_the_overlap():
+    # Each view's copy has the true 10 mm length; the calibration moved one 0.4 mm along it.
+    a = _set("edge", _line(0.0, 10.0))
+    b = _set("top", _line(0.4, 10.4), sigma=0.3)
+    (fused,) = fuse_curve([a, b])
+    assert fused.length_mm == pytest.approx(10.0, abs=0.06)
+    # The ends lie between the two copies' ends, nearer the more certain view's.
+    x0, x1 = sorted(fused.polyline_mm[[0, -1], 0])
+    assert 0.0 < x0 < 0.2 and 10.0 < x1 < 10.2
+
+
+def test_a_view_that_sees_less_at_one_end_does_not_shorten_the_curve():
+    # An occlusion, not a shift: the top view stops 2 mm early at one end only.
+    a = _set("edge", _line(0.0, 10.0))
+    b = _set("top", _line(0.0, 8.0))
+    (fused,) = fuse_curve([a, b])
+    assert fused.length_mm == pytest.approx(10.0, abs=0.06)
+
+
+def test_view_end_offsets_known_answers():
+    same = {
+        "lo": [("a", 0.0, 0.04), ("b", 0.4, 0.04)],
+        "hi": [("a", 10.0, 0.04), ("b", 10.4, 0.04)],
+    }
+    off = view_end_offsets(same)
+    assert off["a"] == pytest.approx(-0.2) and off["b"] == pytest.approx(0.2)
+    # Weighted by information: the view with 4x the variance moves 4x as far.
+    unequal = {
+        "lo": [("a", 0.0, 0.01), ("b", 0.5, 0.04)],
+        "hi": [("a", 10.0, 0.01), ("b", 10.5, 0.04)],
+    }
+    off = view_end_offsets(unequal)
+    assert off["b"] - off["a"] == pytest.approx(0.5) and off["b"] == pytest.approx(4 * -off["a"])
+    # Shifted by 0.3 at one end and 1.3 at the other: the common 0.3 is the shift.
+    mixed = {
+        "lo": [("a", 0.0, 0.04), ("b", 0.3, 0.04)],
+        "hi": [("a", 10.0, 0.04), ("b", 11.3, 0.04)],
+    }
+    assert view_end_offsets(mixed)["b"] == pytest.approx(0.15)
+    # Longer at both ends (a view that sees more), far beyond the ends' sigmas, one end
+    # seen by one view only: no shift.
+    assert (
+        view_end_offsets(
+            {
+                "lo": [("a", 0.0, 0.04), ("b", -1.0, 0.04)],
+                "hi": [("a", 10.0, 0.04), ("b", 11.0, 0.04)],
+            }
+        )
+        == {}
+    )
+    assert (
+        view_end_offsets(
+            {
+                "lo": [("a", 0.0, 0.01), ("b", 2.0, 0.01)],
+                "hi": [("a", 10.0, 0.01), ("b", 12.0, 0.01)],
+            }
+        )
+        == {}
+    )
+    assert (
+        view_end_offsets({"lo": [("a", 0.0, 0.04)], "hi": [("a", 9.0, 0.04), ("b", 9.2, 0.04)]})
+        == {}
+    )
+
+
+# --------------------------------------------------------------------------- bridges
+def _holed(gap: tuple[float, float], unseen: bool) -> PointSet:
+    pts = _line(0.0, 20.0)
+    keep = (pts[:, 0] < gap[0]) | (pts[:, 0] > gap[1])
+    # Kept points before a hole whose pixels gave no point (the chain ran on in the image).
+    after = np.r_[np.diff(np.flatnonzero(keep)) > 1, False] if unseen else None
+    return _set("edge", pts[keep], unseen_after=after)
+
+
+def test_an_unseen_stretch_of_one_chain_is_bridged_and_counted_in_the_length():
+    holed = _holed((8.0, 13.0), unseen=True)
+    (one,) = fuse_curve([holed], bridge_max_mm=8.0)
+    assert one.length_mm == pytest.approx(20.0, abs=0.1)
+    v = one.polyline_mm
+    assert np.linalg.norm(np.diff(v, axis=0), axis=1).max() <= 0.5 + 1e-9
+    # The bridge's vertices are less certain than the observed ones.
+    mid = np.argmin(np.abs(v[:, 0] - 10.5))
+    assert np.trace(one.covariances[mid]) > 2 * np.trace(one.covariances[2])
+
+
+def test_a_gap_the_chain_does_not_run_through_splits_the_curve():
+    # The same points as two pieces of mask (a visible gap): two curves.
+    apart = fuse_curve([_holed((8.0, 13.0), unseen=False)], bridge_max_mm=8.0)
+    assert sorted(round(c.length_mm) for c in apart) == [7, 8]
+    # Bridging off, or a stretch longer than bridge_max_mm: split too.
+    assert len(fuse_curve([_holed((8.0, 13.0), unseen=True)], bridge_max_mm=0.0)) == 2
+    assert len(fuse_curve([_holed((6.0, 15.0), unseen=True)], bridge_max_mm=8.0)) == 2
+
+
+class _BlindStrip:
+    """A single-view lifter that gives no point on a strip of the surface (as a face seen
+    edge-on gives none), otherwise the plain ray cast."""
+
+    source = "ray_cast"
+
+    def __init__(self, x0: float, x1: float) -> None:
+        self.x0, self.x1 = x0, x1
+        self.inner = RayCastLifter()
+
+    def lift(self, view, camera, pixels, hits, sigma):
+        X, C, ok = self.inner.lift(view, camera, pixels, hits, sigma)
+        blind = (X[:, 0] > self.x0) & (X[:, 0] < self.x1)
+        return X, C, ok & ~blind
+
+
+def _scratch_on_top(x0: float, x1: float) -> np.ndarray:
+    x = np.arange(x0, x1 + 1e-9, 0.1)
+    return np.column_stack([x, np.full_like(x, 20.0), np.full_like(x, BOX[2])])
+
+
+def test_pipeline_bridges_a_strip_no_view_lifts_but_not_a_gap_in_the_mask(surface, cameras):
+    sigma = CalibrationSigma(surface_sigma_mm=0.2)
+    cam = cameras["top"]
+    truth = _scratch_on_top(40.0, 60.0)
+    views = {"top": ViewInput(cam, draw_mask(cam, [(1, truth)]))}
+    blind = _BlindStrip(48.0, 53.0)
+    (d,) = lift_defects(views, surface, sigma, single_view=blind)
+    assert d.length_mm == pytest.approx(20.0, rel=0.03)
+    assert d.bound95_mm < 2.0
+    off = LiftingSettings(bridge_max_mm=0.0)
+    assert len(lift_defects(views, surface, sigma, off, single_view=blind)) == 2
+    # Two pieces of mask with the same 5 mm between them stay two records.
+    pieces = [(1, _scratch_on_top(40.0, 48.0)), (1, _scratch_on_top(53.0, 60.0))]
+    apart = lift_defects({"top": ViewInput(cam, draw_mask(cam, pieces))}, surface, sigma)
+    assert len(apart) == 2
+
+
+# --------------------------------------------------------------------------- touching defects
+def test_touching_defects_a_view_sees_apart_stay_two_records():
+    # Two scratches from one start, diverging slowly (1.2 mm apart where the shorter ends):
+    # the edge view sees two chains side by side, the top view one chain along the longer.
+    x = np.arange(0.0, 19.0 + 1e-9, 0.1)
+    longer = np.column_stack([x, 0.1 * x, np.zeros_like(x)])
+    shorter = _line(0.0, 12.0) - [0.0, 20.0, 0.0]
+    sets = [_set("edge", shorter), _set("edge", longer), _set("top", longer + [0.0, 0.05, 0.0])]
+    curves = fuse_curve(sets)
+    assert len(curves) == 2
+    lengths = sorted(c.length_mm for c in curves)
+    assert lengths[0] == pytest.approx(12.0, abs=0.3)
+    assert lengths[1] == pytest.approx(polyline_length_mm(longer), abs=0.3)
+    # Off, they are one record (the shorter one missed).
+    assert len(fuse_curve(sets, max_chain_overlap_mm=0.0)) == 1
+
+
+def test_one_defect_in_pieces_one_after_the_other_stays_one_record():
+    # One view broke the defect at a junction: consecutive pieces, not side by side.
+    pieces = [
+        _set("edge", _line(0.0, 6.0)),
+        _set("edge", _line(6.1, 15.0)),
+        _set("top", _line(0.0, 15.0)),
+    ]
+    (one,) = fuse_curve(pieces)
+    assert one.length_mm == pytest.approx(15.0, abs=0.1)
+
+
+# --------------------------------------------------------------------------- round caps
+def test_round_caps_of_an_obliquely_seen_scratch_end_where_the_scratch_ends(surface):
+    from tests.inspection.weld.lifting.scene import capsule_mask, make_camera
+
+    cam = make_camera("mid", 50.0)  # sees the top face at about 51 degrees incidence
+    a, b = np.array([45.0, 15.0, BOX[2]]), np.array([55.0, 15.0, BOX[2]])
+    mask = capsule_mask(cam, surface, a, b, 0.5)  # 1 mm wide, round caps on the part
+    views = {"mid": ViewInput(cam, mask)}
+    sigma = CalibrationSigma(surface_sigma_mm=0.2)
+    (d,) = lift_defects(views, surface, sigma)
+    assert d.length_mm == pytest.approx(10.0, abs=0.12)
+    plain = LiftingSettings(foreshortened_caps=False)
+    (p,) = lift_defects(views, surface, sigma, plain)
+    assert p.length_mm > 10.25  # the cap's foreshortened width taken as its length
+
+
+def _arm(angle_deg: float, length: float = 10.0) -> np.ndarray:
+    """A straight scratch from the origin, in order from its far (free) end to the origin."""
+    u = np.array([np.cos(np.deg2rad(angle_deg)), np.sin(np.deg2rad(angle_deg)), 0.0])
+    r = np.arange(length, -1e-9, -0.1)
+    return r[:, None] * u
+
+
+def test_two_defects_fanning_out_from_one_spot_are_not_one_v_shaped_record():
+    # Both views: each arm is a chain from its free far end to a junction at the origin.
+    sets = [
+        _set(view, arm + off, free_ends=(True, False))
+        for view, off in (("edge", 0.0), ("top", 0.05))
+        for arm in (_arm(20.0), _arm(-40.0))
+    ]
+    curves = [c for c in fuse_curve(sets) if c.length_mm >= 0.3]  # what becomes a record
+    assert len(curves) == 2
+    assert all(c.length_mm == pytest.approx(10.0, abs=0.5) for c in curves)
+    ends = sorted(
+        tuple(np.round(c.polyline_mm[np.argmax(np.linalg.norm(c.polyline_mm, axis=1))], 0))
+        for c in curves
+    )
+    assert ends == sorted([(9.0, 3.0, 0.0), (8.0, -6.0, 0.0)])
+
+
+def test_a_defect_one_view_breaks_at_a_junction_but_the_other_sees_whole_stays_one():
+    line = _line(0.0, 16.0)
+    first, second = line[:80], line[81:]
+    sets = [
+        _set("edge", first, free_ends=(True, False)),
+        _set("edge", second, free_ends=(False, True)),
+        _set("top", line + [0.0, 0.05, 0.0]),
+    ]
+    (one,) = fuse_curve(sets)
+    assert one.length_mm == pytest.approx(16.0, abs=0.1)
