@@ -81,7 +81,12 @@ def train_variant(name: str, args, out: Path) -> Path:
         single_thread=True,
     )
     t0 = time.perf_counter()
-    result = train_from_archive(Path(args.train_archive), config, progress=not args.quiet)
+    result = train_from_archive(
+        Path(args.train_archive),
+        config,
+        tune_archive=Path(args.tune_archive) if args.tune_archive else None,
+        progress=not args.quiet,
+    )
     write_model_dir(model.parent, result, command=f"benchmarks/weld_ablation.py {name}")
     print(
         f"trained {name} in {time.perf_counter() - t0:.0f} s ({result.timings['cpu_s']:.0f} s CPU)"
@@ -206,6 +211,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--defective-share", type=float, default=0.65)
     p.add_argument("--gan-steps", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--tune-archive",
+        help="Labelled archive the variants' decisions are also tuned on (linesight train "
+        "--tune-archive); never the eval archive.",
+    )
     p.add_argument("--quiet", action="store_true")
     p.add_argument(
         "--train-only",

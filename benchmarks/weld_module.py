@@ -115,7 +115,12 @@ def stages(
     clock.lap("network")
     views = {}
     for n, pr in zip(names, preds, strict=True):
-        mask, confidence = weld_model.raw_class_decision(rois[n], pr.proba, model.class_multipliers)
+        mask, confidence = weld_model.raw_class_decision(
+            rois[n],
+            pr.proba,
+            model.class_multipliers,
+            components=model.component_filter_for(cams[n].width),
+        )
         views[n] = ViewInput(cams[n], mask, confidence, image=images[n])  # as the inspector
     clock.lap("to_raw")
     lift_defects(

@@ -85,6 +85,7 @@ from inspection.weld.training import (
     view_correspondence,
 )
 from linesight import __version__
+from linesight.weld_model import ComponentFilter
 
 __all__ = [
     "TrainingConfig",
@@ -92,10 +93,14 @@ __all__ = [
     "TrainingResult",
     "TrainingSet",
     "load_training_set",
+    "retune_decision",
     "train_appearance_gans",
     "train_from_archive",
     "train_network",
-    "tune_class_multipliers",
+    "decision_score",
+    "decision_views",
+    "labelled_captures",
+    "tune_decision",
     "write_model_dir",
 ]
 
@@ -148,7 +153,7 @@ class TrainingConfig:
     roi_margin_mm : float
     val_fraction : float
         Share of captures held out (by capture id) for the model card's metrics and the
-        decision multipliers (:func:`tune_class_multipliers`).
+        decision (:func:`tune_decision`).
     seed : int
     single_thread : bool
         One torch thread: bit-identical checkpoints for a seed.
@@ -744,89 +749,213 @@ def train_network(
 
 #: Candidate per-class probability multipliers (scratch, missing weld) for the decision.
 MULTIPLIER_GRID = (0.25, 0.35, 0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0)
+#: Candidate smallest defect components (raw pixels at the reference width), per class.
+MIN_AREA_GRID = (0.0, 10.0, 20.0, 40.0, 80.0, 160.0)
+#: Candidate lowest component peak probabilities, per class.
+MIN_PEAK_GRID = (0.0, 0.4, 0.5, 0.6, 0.7, 0.8)
+#: What :func:`tune_decision` maximises, as written into the model card.
+DECISION_OBJECTIVE = (
+    "(mIoU + overall defect-level recall + view-level specificity) / 3, metrics-v1, "
+    "on the held-out and tuning views"
+)
+
+DecisionView = tuple[str, str, np.ndarray, np.ndarray]
 
 
-def tune_class_multipliers(
-    views: Sequence[tuple[str, str, np.ndarray, np.ndarray]],
-    grid: Sequence[float] = MULTIPLIER_GRID,
-) -> tuple[tuple[float, float, float], dict[str, Any]]:
-    """Per-class multipliers of the decision (:func:`linesight.weld_model.class_decision`)
-    that maximise ``(mIoU + overall defect-level recall) / 2`` (metrics-v1) on held-out views.
+def decision_score(result: Any) -> float:
+    """The decision objective of a metrics-v1 2D result (:data:`DECISION_OBJECTIVE`).
 
-    Class-weighted cross-entropy biases the probabilities towards the weighted classes;
-    the two defect classes' multipliers are searched on a log grid, coordinate-wise (two
-    sweeps, candidates nearest 1 first, so ties keep the plain argmax).
+    ``mIoU`` and the overall defect-level recall reward finding and covering defects; the
+    view-level specificity (clean views without a predicted defect component, metrics-v1
+    image confusion ``TN / (TN + FP)``) is the precision term: without it the tuning
+    trades every clean module for a little recall (the 4-epoch ablation models were tuned
+    to 48 of 50 clean views flagged). A term that is undefined (no defect, no clean view)
+    is left out of the mean.
+    """
+    tn, fp = int(result.image.tn), int(result.image.fp)
+    parts = [result.miou, result.defect_recall.get("overall", math.nan)]
+    parts.append(tn / (tn + fp) if tn + fp else math.nan)
+    parts = [float(v) for v in parts if not math.isnan(v)]
+    return float(np.mean(parts)) if parts else 0.0
+
+
+def tune_decision(
+    views: Sequence[DecisionView],
+    *,
+    multipliers: Sequence[float] = MULTIPLIER_GRID,
+    min_areas: Sequence[float] = MIN_AREA_GRID,
+    min_peaks: Sequence[float] = MIN_PEAK_GRID,
+    sweeps: int = 2,
+) -> tuple[tuple[float, float, float], ComponentFilter, dict[str, Any]]:
+    """The decision (per-class multipliers and component filter,
+    :func:`linesight.weld_model.raw_class_decision`) that maximises :func:`decision_score`
+    on labelled views.
+
+    Class-weighted cross-entropy biases the probabilities towards the weighted classes
+    (the multipliers undo that); thin false components on bead shadows and glare have a
+    low peak probability or few pixels (the filter drops them). The six parameters (a
+    multiplier, a smallest area and a lowest peak per defect class) are searched
+    coordinate-wise over the grids, ``sweeps`` times, candidates nearest the neutral value
+    first, so ties keep the plain argmax without a filter.
 
     Parameters
     ----------
     views : sequence of (capture_id, camera, truth (H, W) uint8, proba (3, H, W) float32)
-    grid : sequence of float
+        Raw-pixel truth masks and class probabilities at the model's reference width.
+    multipliers, min_areas, min_peaks : sequence of float
+        Candidate values of each parameter.
+    sweeps : int
 
     Returns
     -------
     multipliers : (1.0, m_scratch, m_missing_weld)
+    components : ComponentFilter
     metrics : dict
-        The metrics-v1 2D scores with these multipliers.
+        The metrics-v1 2D scores of the chosen decision, plus ``objective``.
     """
-    from linesight.weld_model import class_decision
+    from linesight.weld_model import class_decision, drop_weak_components
 
-    def score(m: tuple[float, float, float]) -> tuple[float, Any]:
-        stats = [
-            view_segmentation_stats(t, class_decision(p, m)[0], capture_id=c, camera=cam)
-            for c, cam, t, p in views
-        ]
+    decided = {}
+
+    def masks(m: tuple[float, float, float]) -> list[tuple[np.ndarray, np.ndarray]]:
+        if m not in decided:
+            decided.clear()
+            decided[m] = [class_decision(p, m) for _, _, _, p in views]
+        return decided[m]
+
+    def score(params: list[float]) -> tuple[float, Any]:
+        m = (1.0, params[0], params[1])
+        rule = ComponentFilter((0.0, params[2], params[3]), (0.0, params[4], params[5]))
+        stats = []
+        for (c, cam, t, p), (mask, conf) in zip(views, masks(m), strict=True):
+            if rule.active:
+                mask, _ = drop_weak_components(mask, conf, p, rule)
+            stats.append(view_segmentation_stats(t, mask, capture_id=c, camera=cam))
         res = segmentation_metrics(stats)
-        parts = [
-            v for v in (res.miou, res.defect_recall.get("overall", math.nan)) if not math.isnan(v)
-        ]
-        return (float(np.mean(parts)) if parts else 0.0), res
+        return decision_score(res), res
 
-    best = [1.0, 1.0, 1.0]
-    best_value, best_res = score((1.0, 1.0, 1.0))
-    for _ in range(2):
-        for k in (1, 2):
-            for g in sorted(grid, key=lambda v: abs(math.log(v))):
+    grids = [multipliers, multipliers, min_areas, min_areas, min_peaks, min_peaks]
+    neutral = [1.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+    best = list(neutral)
+    best_value, best_res = score(best)
+    for _ in range(sweeps):
+        # multipliers first (they change the masks), then the filter of each class
+        for k in (0, 1, 2, 3, 4, 5):
+            if k == 0 or k == 1:
+                order = sorted(grids[k], key=lambda v: abs(math.log(v)))
+            else:
+                order = sorted(grids[k])
+            for g in order:
                 trial = list(best)
                 trial[k] = float(g)
-                value, res = score((trial[0], trial[1], trial[2]))
+                value, res = score(trial)
                 if value > best_value + 1e-9:
                     best, best_value, best_res = trial, value, res
-    return (best[0], best[1], best[2]), best_res.to_json()
+    metrics = best_res.to_json()
+    metrics["objective"] = best_value
+    rule = ComponentFilter((0.0, best[2], best[3]), (0.0, best[4], best[5]))
+    return (1.0, best[0], best[1]), rule, metrics
+
+
+def decision_views(model, archive: Archive, captures: Sequence[Capture]) -> list[DecisionView]:
+    """Raw-pixel truth and class probabilities of labelled captures through the inference
+    path (:func:`linesight.weld_model.segment_views` of a :class:`~linesight.weld_model.
+    WeldModel`)."""
+    from linesight.weld_model import segment_views, station_rois
+
+    views = []
+    for cap in captures:
+        cams = {n: Camera.from_calibration(n, cap.calibration.cameras[n]) for n in cap.cameras}
+        seams = cap.cad.info.weld_seams
+        rois = station_rois(
+            cams,
+            [np.asarray(s.polyline_mm, dtype=np.float64) for s in seams],
+            [float(s.width_mm) for s in seams],
+            margin_mm=model.roi_margin_mm,
+        )
+        images = {cam: cap.view_image(cam) for cam in cap.cameras}
+        seg = segment_views(model, images, rois)
+        for cam in cap.cameras:
+            truth = archive.label_mask(cap, cam)
+            if truth is None:
+                continue
+            raw = seg[cam].roi.to_raw(seg[cam].window_proba, fill=(1.0, 0.0, 0.0))
+            views.append((cap.capture_id, cam, truth, raw))
+    return views
+
+
+def labelled_captures(archive: Archive) -> list[Capture]:
+    """Every dual-view weld capture of an archive with a label mask for each camera."""
+    out = []
+    for item in archive.scan():
+        if not isinstance(item, Capture) or item.kind != "dual_view_weld":
+            continue
+        try:
+            labels = archive.labels(item)
+        except CaptureInputError:
+            continue
+        if isinstance(labels, WeldLabels) and all(c in labels.masks for c in item.cameras):
+            out.append(item)
+    return out
+
+
+def _decision_block(
+    multipliers: Sequence[float], rule: ComponentFilter, tuned_on: str
+) -> dict[str, Any]:
+    return {
+        "class_multipliers": list(multipliers),
+        **rule.to_card(),
+        "tuned_on": tuned_on,
+        "objective": DECISION_OBJECTIVE,
+    }
 
 
 def _validate(
-    model, ts: TrainingSet, config: TrainingConfig
+    model, ts: TrainingSet, config: TrainingConfig, tune_archive: Path | None = None
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """metrics-v1 2D scores of the held-out captures through the inference path, and the
-    decision multipliers tuned on them."""
-    from linesight.weld_model import WeldModel, class_decision, segment_views
+    decision tuned on them and on every labelled capture of ``tune_archive``."""
+    from linesight.weld_model import WeldModel, class_decision
 
-    if not ts.val:
+    tune: list[Capture] = []
+    tune_root = None
+    if tune_archive is not None:
+        tune_root = Archive(Path(tune_archive))
+        tune = labelled_captures(tune_root)
+        if not tune:
+            raise TrainingError(f"{tune_archive}: no labelled dual_view_weld capture to tune on")
+    if not ts.val and not tune:
         return {}, {}
-    archive = Archive(ts.archive)
-    card = {"processing": {"reference_width": None, "roi_margin_mm": config.roi_margin_mm}}
-    views = []
-    for cap in ts.val:
-        geom = ts.geometries[_geometry_key(cap)]
-        card["processing"]["reference_width"] = geom.image_width
-        wm = WeldModel(model, Path("<training>"), card)
-        images = {cam: cap.view_image(cam) for cam in cap.cameras}
-        seg = segment_views(wm, images, geom.rois)
-        for cam in cap.cameras:
-            raw = seg[cam].roi.to_raw(seg[cam].window_proba, fill=(1.0, 0.0, 0.0))
-            views.append((cap.capture_id, cam, archive.label_mask(cap, cam), raw))
-    plain = segmentation_metrics(
-        view_segmentation_stats(t, class_decision(p)[0], capture_id=c, camera=cam)
-        for c, cam, t, p in views
-    ).to_json()
-    multipliers, tuned = tune_class_multipliers(views)
-    metrics = {"validation": tuned, "validation_argmax": plain, "validation_captures": len(ts.val)}
-    decision = {
-        "class_multipliers": list(multipliers),
-        "tuned_on": f"{len(ts.val)} held-out captures",
-        "objective": "(mIoU + overall defect-level recall) / 2, metrics-v1",
-    }
-    return metrics, decision
+    widths = sorted({g.image_width for g in ts.geometries.values()})
+    card = {"processing": {"reference_width": widths[0], "roi_margin_mm": config.roi_margin_mm}}
+    wm = WeldModel(model, Path("<training>"), card)
+    held = decision_views(wm, Archive(ts.archive), ts.val) if ts.val else []
+    extra = decision_views(wm, tune_root, tune) if tune_root is not None else []
+    metrics: dict[str, Any] = {"validation_captures": len(ts.val)}
+    if held:
+        metrics["validation_argmax"] = segmentation_metrics(
+            view_segmentation_stats(t, class_decision(p)[0], capture_id=c, camera=cam)
+            for c, cam, t, p in held
+        ).to_json()
+    multipliers, rule, tuned = tune_decision(held + extra)
+    if held:
+        from linesight.weld_model import drop_weak_components
+
+        stats = []
+        for c, cam, t, p in held:
+            mask, conf = class_decision(p, multipliers)
+            if rule.active:
+                mask, _ = drop_weak_components(mask, conf, p, rule)
+            stats.append(view_segmentation_stats(t, mask, capture_id=c, camera=cam))
+        metrics["validation"] = segmentation_metrics(stats).to_json()
+    if extra:
+        metrics["tuning"] = tuned
+        metrics["tuning_archive"] = Path(tune_archive).name if tune_archive else None
+        metrics["tuning_captures"] = len(tune)
+    where = [f"{len(ts.val)} held-out captures"] if ts.val else []
+    if tune:
+        where.append(f"{len(tune)} captures of tuning archive {Path(tune_archive).name}")
+    return metrics, _decision_block(multipliers, rule, " + ".join(where))
 
 
 @dataclass
@@ -870,10 +999,15 @@ def train_from_archive(
     days: Sequence[str] | None = None,
     stations: Sequence[str] | None = None,
     max_captures: int | None = None,
+    tune_archive: Path | None = None,
     progress: bool = True,
     log: Progress = _silent,
 ) -> TrainingResult:
-    """Load, augment, train and validate (module docstring, 1-3)."""
+    """Load, augment, train and validate (module docstring, 1-3).
+
+    ``tune_archive``: another labelled archive whose captures join the held-out ones for
+    tuning the decision (:func:`tune_decision`); nothing of it is trained on.
+    """
     timings: dict[str, float] = {}
     t0, c0 = time.perf_counter(), time.process_time()
     ts = load_training_set(
@@ -897,7 +1031,8 @@ def train_from_archive(
     )
     timings["train_s"] = time.perf_counter() - t2
     t3 = time.perf_counter()
-    metrics, decision = _validate(model, ts, config)
+    log("validating and tuning the decision")
+    metrics, decision = _validate(model, ts, config, tune_archive)
     timings["validate_s"] = time.perf_counter() - t3
     timings["total_s"] = time.perf_counter() - t0
     timings["cpu_s"] = time.process_time() - c0
@@ -921,6 +1056,7 @@ def train_from_archive(
             "depth_targets": dict(sorted(ts.depth_source.items())),
             "image_widths": widths,
             "skipped": len(ts.skipped),
+            "tuning_archive": None if tune_archive is None else Path(tune_archive).name,
         },
         "training": {
             **config.to_card(),
@@ -987,6 +1123,65 @@ def write_model_dir(out: Path, result: TrainingResult, *, command: str = "") -> 
     }
     paths["log"].write_text(json.dumps(_plain(log)) + "\n", encoding="utf-8")
     return paths
+
+
+def retune_decision(
+    checkpoint: Path,
+    archive: Path | None,
+    *,
+    tune_archive: Path | None = None,
+    log: Progress = _silent,
+) -> TrainingResult:
+    """Re-tune the decision of a trained checkpoint without retraining it.
+
+    The views are those :func:`train_from_archive` tunes on: the held-out captures of
+    ``archive`` (the checkpoint's ``training.val_fraction`` split by capture id) and every
+    labelled capture of ``tune_archive``. The weights (and so the card's ``version``) stay
+    as they are; the card's ``decision`` block and ``metrics.tuning`` are replaced.
+
+    Raises
+    ------
+    TrainingError
+        The checkpoint cannot be read, or there is nothing to tune on.
+    """
+    from inspection.weld.nn import load_model
+    from linesight.weld_model import WeldModel
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        state = torch.load(Path(checkpoint), map_location="cpu", weights_only=True)
+        network = load_model(state)
+    except Exception as exc:  # torch raises several types for a bad file
+        raise TrainingError(f"{checkpoint}: not a weld network checkpoint ({exc})") from None
+    card = json.loads(json.dumps(state.get("model_card") or {}))
+    wm = WeldModel(network, Path(checkpoint), card)
+    fraction = float((card.get("training") or {}).get("val_fraction", 0.1))
+    views: list[DecisionView] = []
+    where = []
+    if archive is not None:
+        root = Archive(Path(archive))
+        held = [c for c in labelled_captures(root) if _held_out(c.capture_id, fraction)]
+        log(f"{len(held)} held-out captures of {root.root.name}")
+        views += decision_views(wm, root, held)
+        if held:
+            where.append(f"{len(held)} held-out captures")
+    if tune_archive is not None:
+        troot = Archive(Path(tune_archive))
+        tune = labelled_captures(troot)
+        log(f"{len(tune)} captures of tuning archive {troot.root.name}")
+        views += decision_views(wm, troot, tune)
+        if tune:
+            where.append(f"{len(tune)} captures of tuning archive {troot.root.name}")
+    if not views:
+        raise TrainingError("nothing to tune the decision on: no held-out or tuning capture")
+    multipliers, rule, tuned = tune_decision(views)
+    card["decision"] = _decision_block(multipliers, rule, " + ".join(where))
+    card.setdefault("metrics", {})["tuning"] = tuned
+    card.setdefault("data", {})["tuning_archive"] = (
+        None if tune_archive is None else Path(tune_archive).name
+    )
+    timings = {"total_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+    return TrainingResult(network, _plain(card), {}, [], timings)
 
 
 def config_from_options(**options: Any) -> TrainingConfig:

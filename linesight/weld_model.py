@@ -4,8 +4,9 @@ Per view (weld paper, Sec. 3): raw frame -> rectified weld-centred window
 (:class:`inspection.weld.training.rectify.RectifiedRoi`: undistortion and ROI crop in one
 ``cv2.remap``) -> network at its processing scale (:func:`inspection.weld.nn.predict`) ->
 class probabilities on the window -> resampled onto the raw pixel grid -> raw-size class
-mask (argmax after the model card's per-class multipliers, :func:`class_decision`; 0
-outside the window) and confidence (the probability of that class), which
+mask (argmax after the model card's per-class multipliers, :func:`class_decision`, then
+the card's component filter, :func:`drop_weak_components`; 0 outside the window) and
+confidence (the probability of that class), which
 is what records-v1 ``masks/`` and the lifting stage take. With a depth head, the window's
 relative depth is kept for the monocular branch (:func:`monocular_lifter`).
 
@@ -56,8 +57,10 @@ __all__ = [
     "default_model_path",
     "load_weld_model",
     "monocular_lifter",
+    "ComponentFilter",
     "class_decision",
     "decode_views",
+    "drop_weak_components",
     "raw_class_decision",
     "segment_capture",
     "segment_views",
@@ -88,6 +91,43 @@ _MAX_CACHE = 16
 
 class ModelLoadError(ValueError):
     """A weld model checkpoint that cannot be read or is not a weld network."""
+
+
+@dataclass(frozen=True)
+class ComponentFilter:
+    """Per-class rule that drops weak defect components after the class decision.
+
+    A predicted component (8-connected, one defect class, as metrics-v1 counts them) is
+    kept when it has at least ``min_area_px[c]`` pixels and its highest probability of
+    class ``c`` is at least ``min_peak[c]``; otherwise its pixels become background.
+    Index 0 (background) is unused. The areas are raw pixels of a frame at the model's
+    reference width; :func:`segment_views` scales them by the square of the width ratio.
+
+    Attributes
+    ----------
+    min_area_px : (float, float, float)
+    min_peak : (float, float, float)
+    """
+
+    min_area_px: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    min_peak: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def active(self) -> bool:
+        return any(v > 0 for v in self.min_area_px[1:]) or any(v > 0 for v in self.min_peak[1:])
+
+    def scaled(self, area_factor: float) -> ComponentFilter:
+        """The same rule for a frame with ``area_factor`` times as many pixels per mm^2."""
+        return ComponentFilter(
+            tuple(float(a) * float(area_factor) for a in self.min_area_px),  # type: ignore[arg-type]
+            self.min_peak,
+        )
+
+    def to_card(self) -> dict[str, list[float]]:
+        return {
+            "min_component_px": list(self.min_area_px),
+            "min_component_peak": list(self.min_peak),
+        }
 
 
 def default_model_path() -> Path:
@@ -141,6 +181,25 @@ class WeldModel:
         ``decision.class_multipliers``, tuned on held-out captures; 1, 1, 1 without)."""
         values = (self.card.get("decision") or {}).get("class_multipliers") or (1.0, 1.0, 1.0)
         return tuple(float(v) for v in values)  # type: ignore[return-value]
+
+    @property
+    def component_filter(self) -> ComponentFilter:
+        """The card's ``decision.min_component_px`` / ``min_component_peak`` (tuned with
+        the multipliers; no filter when the card has none)."""
+        decision = self.card.get("decision") or {}
+        area = decision.get("min_component_px") or (0.0, 0.0, 0.0)
+        peak = decision.get("min_component_peak") or (0.0, 0.0, 0.0)
+        return ComponentFilter(
+            tuple(float(v) for v in area),  # type: ignore[arg-type]
+            tuple(float(v) for v in peak),  # type: ignore[arg-type]
+        )
+
+    def component_filter_for(self, image_width: int) -> ComponentFilter:
+        """:attr:`component_filter` with its areas scaled to a frame ``image_width`` px wide."""
+        rule = self.component_filter
+        if self.reference_width and rule.active:
+            rule = rule.scaled((float(image_width) / self.reference_width) ** 2)
+        return rule
 
     def processing_scale(self, image_width: int) -> float:
         """Resize factor of a window of a ``image_width``-px frame before the network:
@@ -303,21 +362,34 @@ def segment_views(
         preds = predict(model.network, [windows[n] for n in group], scale=scale)
         for name, pred in zip(group, preds, strict=True):
             roi = rois[name]
-            mask, confidence = raw_class_decision(roi, pred.proba, model.class_multipliers)
+            mask, confidence = raw_class_decision(
+                roi,
+                pred.proba,
+                model.class_multipliers,
+                components=model.component_filter_for(roi.camera.width),
+            )
             out[name] = ViewSegmentation(name, mask, confidence, roi, pred.proba, pred.depth)
     return out
 
 
 def raw_class_decision(
-    roi: RectifiedRoi, proba: np.ndarray, multipliers: Sequence[float]
+    roi: RectifiedRoi,
+    proba: np.ndarray,
+    multipliers: Sequence[float],
+    *,
+    components: ComponentFilter | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`class_decision` of the window's probabilities resampled to raw pixels.
+    """:func:`class_decision` of the window's probabilities resampled to raw pixels, then
+    :func:`drop_weak_components` when ``components`` is given and active.
 
     Decided inside the window's raw box only: every raw pixel outside it has the fill
     probabilities (1, 0, 0), so background with confidence 1, which is written directly.
     """
     fill = (1.0,) + (0.0,) * (proba.shape[0] - 1)
-    box_mask, box_conf = class_decision(roi.to_raw_box(proba, fill=fill), multipliers)
+    box_proba = roi.to_raw_box(proba, fill=fill)
+    box_mask, box_conf = class_decision(box_proba, multipliers)
+    if components is not None and components.active:
+        box_mask, box_conf = drop_weak_components(box_mask, box_conf, box_proba, components)
     w, h = roi.camera.image_size
     mask = np.zeros((h, w), np.uint8)
     confidence = np.ones((h, w), np.float32)
@@ -335,7 +407,7 @@ def class_decision(
     The class with the largest ``multiplier * probability`` wins. Multipliers undo the
     bias that class-weighted training puts into the probabilities (a weight ``w_c``
     multiplies the odds of class c by about ``w_c``) and are tuned on held-out captures
-    (:func:`linesight.training.tune_class_multipliers`).
+    (:func:`linesight.training.tune_decision`, with the component filter).
 
     Parameters
     ----------
@@ -525,6 +597,66 @@ class CaptureSegmentation:
         if mode == "ray_cast":
             return None
         return monocular_lifter(self.views, surface, options=weld_settings.get("monocular"))
+
+
+def drop_weak_components(
+    mask: np.ndarray, confidence: np.ndarray, proba: np.ndarray, rule: ComponentFilter
+) -> tuple[np.ndarray, np.ndarray]:
+    """Turn the weak defect components of a class mask into background (:class:`ComponentFilter`).
+
+    Parameters
+    ----------
+    mask : ndarray of shape (H, W), uint8
+        :func:`class_decision` output (0 background, 1 scratch, 2 missing weld).
+    confidence : ndarray of shape (H, W), float32
+    proba : ndarray of shape (3, H, W), float
+        The probabilities the mask was decided from.
+    rule : ComponentFilter
+
+    Returns
+    -------
+    mask, confidence : new arrays
+        Dropped pixels are 0 with confidence ``proba[0]``.
+
+    Notes
+    -----
+    Components are OpenCV's 8-connected ``connectedComponentsWithStats`` (the metrics-v1
+    definition of a defect); the peak is taken over the component's pixels only.
+    """
+    if proba.shape[1:] != mask.shape or confidence.shape != mask.shape:
+        raise ValueError(
+            f"mask {mask.shape}, confidence {confidence.shape} and proba {proba.shape} "
+            "must share (H, W)"
+        )
+    out_mask, out_conf = mask.copy(), confidence.copy()
+    for c in range(1, proba.shape[0]):
+        min_area, min_peak = float(rule.min_area_px[c]), float(rule.min_peak[c])
+        if min_area <= 0 and min_peak <= 0:
+            continue
+        selected = mask == c
+        rows_in, cols_in = (
+            np.flatnonzero(selected.any(axis=1)),
+            np.flatnonzero(selected.any(axis=0)),
+        )
+        if len(rows_in) == 0:
+            continue
+        # Work on the bounding box of the class's pixels (a few percent of a 5-Mpx frame).
+        box = np.s_[rows_in[0] : rows_in[-1] + 1, cols_in[0] : cols_in[-1] + 1]
+        sub = np.ascontiguousarray(selected[box])
+        n, comp, stats, _ = cv2.connectedComponentsWithStats(sub.view(np.uint8), connectivity=8)
+        weak = stats[:, cv2.CC_STAT_AREA] < min_area
+        if min_peak > 0:  # only the class's pixels are visited
+            rows, cols = np.nonzero(sub)
+            peak = np.zeros(n, np.float32)
+            np.maximum.at(peak, comp[rows, cols], np.asarray(proba[c][box], np.float32)[rows, cols])
+            weak |= peak < min_peak
+        weak[0] = False
+        if not weak.any():
+            continue
+        drop = weak[comp]
+        out_mask[box][drop] = 0
+        out_conf[box][drop] = proba[0][box][drop]
+    return out_mask, out_conf
 
 
 def decode_views(capture: Any) -> dict[str, np.ndarray]:

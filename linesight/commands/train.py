@@ -91,6 +91,18 @@ def train(
     max_captures: int = typer.Option(
         None, "--max-captures", min=1, help="Use at most this many labelled captures."
     ),
+    tune_archive: Path = typer.Option(
+        None,
+        "--tune-archive",
+        help="Another labelled archive to tune the decision on, with the held-out captures "
+        "(never trained on).",
+    ),
+    decision_only: Path = typer.Option(
+        None,
+        "--decision-only",
+        help="Do not train: re-tune the decision of this checkpoint on ARCHIVE's held-out "
+        "captures (and --tune-archive); same weights.",
+    ),
     threads: int = typer.Option(None, "--threads", min=1, help="Torch threads (default: torch's)."),
     single_thread: bool = typer.Option(
         False, "--single-thread", help="One thread: bit-identical checkpoints for a seed."
@@ -104,6 +116,7 @@ def train(
     from linesight.training import (
         TrainingError,
         config_from_options,
+        retune_decision,
         train_from_archive,
         write_model_dir,
     )
@@ -140,6 +153,21 @@ def train(
         if not quiet:
             typer.echo(message, err=True)
 
+    command = shlex.join(["linesight", *sys.argv[1:]])
+    if decision_only is not None:
+        try:
+            result = retune_decision(decision_only, archive, tune_archive=tune_archive, log=log)
+            paths = write_model_dir(out, result, command=command)
+        except (ArchiveError, TrainingError, KeyError) as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+        decision = result.card["decision"]
+        typer.echo(
+            f"re-tuned the decision of {result.card.get('version')}: multipliers "
+            f"{decision['class_multipliers']}, smallest component {decision['min_component_px']} "
+            f"px, lowest peak {decision['min_component_peak']} -> {paths['model']}"
+        )
+        return
     try:
         result = train_from_archive(
             archive,
@@ -147,10 +175,11 @@ def train(
             days=date or None,
             stations=station or None,
             max_captures=max_captures,
+            tune_archive=tune_archive,
             progress=not quiet,
             log=log,
         )
-        paths = write_model_dir(out, result, command=shlex.join(["linesight", *sys.argv[1:]]))
+        paths = write_model_dir(out, result, command=command)
     except (ArchiveError, TrainingError, KeyError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None

@@ -109,3 +109,32 @@ def test_archives_without_rendered_depth_train_on_cad_depth(archive, tmp_path):
     assert result.exit_code == 0, result.output
     card = json.loads((tmp_path / "m" / "model_card.json").read_text())
     assert set(card["data"]["depth_targets"]) == {"cad"}
+
+
+def test_card_records_the_decision_and_decision_only_retunes_the_same_weights(
+    archive, trained, tmp_path
+):
+    card = json.loads((trained / "model_card.json").read_text())
+    decision = card["decision"]
+    assert len(decision["class_multipliers"]) == 3 and decision["class_multipliers"][0] == 1.0
+    assert len(decision["min_component_px"]) == 3 and len(decision["min_component_peak"]) == 3
+    assert "specificity" in decision["objective"]
+    out = tmp_path / "retuned"
+    result = run(
+        "train", str(archive), "--out", str(out), "--decision-only", str(trained / "model.pt"),
+        "--tune-archive", str(archive), "--quiet",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    before = torch.load(trained / "model.pt", weights_only=True)
+    after = torch.load(out / "model.pt", weights_only=True)
+    assert after["model_card"]["version"] == before["model_card"]["version"]
+    for key, tensor in before["state_dict"].items():
+        assert torch.equal(tensor, after["state_dict"][key])
+    tuned = after["model_card"]
+    assert tuned["data"]["tuning_archive"] == "archive"
+    assert "4 captures of tuning archive archive" in tuned["decision"]["tuned_on"]
+    assert tuned["metrics"]["tuning"]["n_views"] >= 8
+    result = run(
+        "train", str(archive), "--out", str(out), "--decision-only", str(tmp_path / "none.pt")
+    )
+    assert result.exit_code == 2 and "none.pt" in result.output

@@ -10,15 +10,19 @@ import torch
 from typer.testing import CliRunner
 
 from inspection.io.archive import Archive, Capture
+from inspection.metrics.weld2d import ImageConfusion
 from inspection.weld.lifting import CadSurface
 from inspection.weld.monocular import MonocularLifter
 from inspection.weld.nn import create_model, deterministic, save_checkpoint
 from linesight.cli import app
-from linesight.training import tune_class_multipliers
+from linesight.training import decision_score, tune_decision
 from linesight.weld_model import (
+    ComponentFilter,
     ModelLoadError,
+    WeldModel,
     class_decision,
     default_model_path,
+    drop_weak_components,
     load_weld_model,
     segment_capture,
 )
@@ -138,6 +142,77 @@ def test_tuned_multipliers_recover_a_faint_class():
     p = np.zeros((3, 20, 40), np.float32)
     p[0], p[1], p[2] = 0.8, 0.1, 0.1
     p[0][truth == 1], p[1][truth == 1] = 0.55, 0.35  # under-confident on the scratch
-    (m0, m1, m2), metrics = tune_class_multipliers([("c", "top", truth, p)])
+    (m0, m1, m2), rule, metrics = tune_decision([("c", "top", truth, p)])
     assert m0 == 1.0 and m1 > 0.55 / 0.35 and m1 < 0.8 / 0.1
     assert metrics["defect_recall"]["scratch"] == 1.0 and metrics["iou"]["scratch"] == 1.0
+    assert not rule.active  # nothing to drop: the neutral filter is kept on ties
+
+
+def test_tuned_filter_drops_weak_false_components_and_keeps_the_defect():
+    truth = np.zeros((40, 60), np.uint8)
+    truth[8:11, 5:45] = 1  # a scratch, found with a confident peak
+    p = np.zeros((3, 40, 60), np.float32)
+    p[0], p[1], p[2] = 0.9, 0.05, 0.05
+    p[:, truth == 1] = np.array([0.2, 0.75, 0.05], np.float32)[:, None]
+    clean = np.zeros_like(truth)
+    q = p.copy()
+    q[:, truth == 1] = np.array([0.9, 0.05, 0.05], np.float32)[:, None]
+    q[:, 30:33, 5:55] = np.array([0.45, 0.5, 0.05], np.float32)[:, None, None]  # faint shadow
+    views = [("a", "top", truth, p), ("b", "top", clean, q)]
+    _, _, plain = tune_decision(views, multipliers=(1.0,), min_areas=(0.0,), min_peaks=(0.0,))
+    assert plain["image"]["fp"] == 1
+    _, rule, tuned = tune_decision(views, multipliers=(1.0,))
+    assert rule.active and 0.5 < rule.min_peak[1] <= 0.75
+    assert tuned["image"]["fp"] == 0 and tuned["defect_recall"]["scratch"] == 1.0
+    assert tuned["objective"] > plain["objective"]
+
+
+def test_drop_weak_components_by_area_and_peak_per_class():
+    mask = np.zeros((20, 30), np.uint8)
+    mask[2:4, 2:4] = 1  # 4 px scratch
+    mask[10:13, 5:25] = 1  # 60 px scratch, peak 0.5
+    mask[15:18, 5:10] = 2  # 15 px missing weld
+    p = np.zeros((3, 20, 30), np.float32)
+    p[0] = 1.0
+    p[:, mask == 1] = np.array([0.4, 0.5, 0.1], np.float32)[:, None]
+    p[1, 11, 12] = 0.58  # one confident pixel gives the long scratch its peak
+    p[:, mask == 2] = np.array([0.3, 0.0, 0.7], np.float32)[:, None]
+    conf = np.where(mask > 0, p.max(axis=0), p[0]).astype(np.float32)
+    rule = ComponentFilter((0.0, 5.0, 0.0), (0.0, 0.55, 0.0))
+    out, out_conf = drop_weak_components(mask, conf, p, rule)
+    assert (out[2:4, 2:4] == 0).all() and out_conf[2, 2] == pytest.approx(0.4)  # too small
+    assert (out[10:13, 5:25] == 1).all()  # kept: 60 px, peak 0.58
+    assert (out[15:18, 5:10] == 2).all()  # missing welds unfiltered
+    assert (mask[2:4, 2:4] == 1).all()  # inputs untouched
+    strict = ComponentFilter((0.0, 0.0, 20.0), (0.0, 0.6, 0.0))
+    out, _ = drop_weak_components(mask, conf, p, strict)
+    assert not (out == 1).any() and not (out == 2).any()
+    with pytest.raises(ValueError, match="share"):
+        drop_weak_components(mask, conf, p[:, :10], rule)
+
+
+def test_component_filter_scales_with_the_frame_and_reads_the_card():
+    card = {
+        "processing": {"reference_width": 1296},
+        "decision": {
+            "class_multipliers": [1.0, 1.4, 1.0],
+            "min_component_px": [0.0, 20.0, 40.0],
+            "min_component_peak": [0.0, 0.5, 0.6],
+        },
+    }
+    model = WeldModel(create_model(), Path("x.pt"), card)
+    assert model.class_multipliers == (1.0, 1.4, 1.0)
+    assert model.component_filter == ComponentFilter((0.0, 20.0, 40.0), (0.0, 0.5, 0.6))
+    assert model.component_filter_for(2592).min_area_px == (0.0, 80.0, 160.0)
+    assert model.component_filter_for(2592).min_peak == (0.0, 0.5, 0.6)
+    assert not WeldModel(create_model(), Path("x.pt"), {}).component_filter.active
+
+
+def test_decision_score_counts_clean_views_as_the_precision_term():
+    class R:
+        miou, defect_recall = 0.8, {"overall": 0.9}
+        image = ImageConfusion(tp=5, fp=5, fn=0, tn=5)
+
+    assert decision_score(R) == pytest.approx((0.8 + 0.9 + 0.5) / 3)
+    R.image = ImageConfusion(tp=5, fp=0, fn=0, tn=0)  # no clean view: term left out
+    assert decision_score(R) == pytest.approx(0.85)

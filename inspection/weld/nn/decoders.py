@@ -11,21 +11,29 @@ from torch import nn
 __all__ = ["UNetDecoder", "DecoderBlock"]
 
 
-def _conv_bn_relu(in_ch: int, out_ch: int) -> nn.Sequential:
-    return nn.Sequential(
+def _conv_bn_relu(in_ch: int, out_ch: int, relu: bool = True) -> nn.Sequential:
+    layers: list[nn.Module] = [
         nn.Conv2d(in_ch, out_ch, 3, padding=1, bias=False),
         nn.BatchNorm2d(out_ch),
-        nn.ReLU(inplace=True),
-    )
+    ]
+    if relu:
+        layers.append(nn.ReLU(inplace=True))
+    return nn.Sequential(*layers)
 
 
 class DecoderBlock(nn.Module):
-    """Upsample x2 (bilinear), concatenate the skip feature, two 3x3 conv-BN-ReLU."""
+    """Upsample x2 (bilinear), concatenate the skip feature, two 3x3 conv-BN-ReLU.
 
-    def __init__(self, in_channels: int, skip_channels: int, out_channels: int) -> None:
+    ``output_relu = False`` leaves out the last ReLU (conv-BN-ReLU, conv-BN), see
+    :class:`UNetDecoder`.
+    """
+
+    def __init__(
+        self, in_channels: int, skip_channels: int, out_channels: int, *, output_relu: bool = True
+    ) -> None:
         super().__init__()
         self.conv1 = _conv_bn_relu(in_channels + skip_channels, out_channels)
-        self.conv2 = _conv_bn_relu(out_channels, out_channels)
+        self.conv2 = _conv_bn_relu(out_channels, out_channels, relu=output_relu)
 
     def forward(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
         x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
@@ -42,6 +50,14 @@ class UNetDecoder(nn.Module):
     decoder_channels : sequence of int
         Output channels of each block, deepest first; one per encoder stage
         (``len(encoder_channels) - 1``).
+    output_relu : bool
+        End the last block with a ReLU (True, the plain U-Net) or with its batch norm
+        (False). The heads are linear in this feature; after a ReLU a narrow last block
+        (8 channels in ``resnet-tiny``) can only say "scratch" by switching every channel
+        off, which caps the scratch probability at the softmax of the head's bias (measured
+        on weld-net-6522e82bf14c: 8 features 80-98 % zero on scratch pixels, scratch
+        probability never above 0.365 = softmax(bias)). A signed last feature removes that
+        cap.
 
     Notes
     -----
@@ -49,7 +65,13 @@ class UNetDecoder(nn.Module):
     H, W)`` at the stride-1 (network input) resolution.
     """
 
-    def __init__(self, encoder_channels: Sequence[int], decoder_channels: Sequence[int]) -> None:
+    def __init__(
+        self,
+        encoder_channels: Sequence[int],
+        decoder_channels: Sequence[int],
+        *,
+        output_relu: bool = True,
+    ) -> None:
         super().__init__()
         if len(decoder_channels) != len(encoder_channels) - 1:
             raise ValueError(
@@ -59,8 +81,10 @@ class UNetDecoder(nn.Module):
         skips = list(encoder_channels[:-1])[::-1]
         blocks = []
         previous = encoder_channels[-1]
-        for skip, out in zip(skips, decoder_channels, strict=True):
-            blocks.append(DecoderBlock(previous, skip, out))
+        last = len(decoder_channels) - 1
+        for k, (skip, out) in enumerate(zip(skips, decoder_channels, strict=True)):
+            relu = output_relu or k < last
+            blocks.append(DecoderBlock(previous, skip, out, output_relu=relu))
             previous = out
         self.blocks = nn.ModuleList(blocks)
         self.out_channels: int = int(decoder_channels[-1])

@@ -57,6 +57,7 @@ class Architecture:
     decoder_channels: tuple[int, ...]
     input_scale: float
     description: str
+    decoder_output_relu: bool = True
 
     def kwargs(self) -> dict[str, Any]:
         return {
@@ -65,6 +66,7 @@ class Architecture:
             "depths": list(self.depths),
             "decoder_channels": list(self.decoder_channels),
             "input_scale": self.input_scale,
+            "decoder_output_relu": self.decoder_output_relu,
         }
 
 
@@ -78,6 +80,7 @@ ARCHITECTURES: dict[str, Architecture] = {
         decoder_channels=(64, 32, 16, 8),
         input_scale=0.5,
         description="default: 4 stages of 1 BasicBlock, ~0.3 M parameters",
+        decoder_output_relu=False,
     ),
     "resnet-small": Architecture(
         stem_width=16,
@@ -86,6 +89,7 @@ ARCHITECTURES: dict[str, Architecture] = {
         decoder_channels=(96, 48, 24, 16),
         input_scale=0.5,
         description="4 stages of 2 BasicBlocks, ~1.7 M parameters, roughly 3x slower",
+        decoder_output_relu=False,
     ),
 }
 
@@ -130,6 +134,11 @@ class WeldNet(nn.Module):
         Training RGB statistics in [0, 1] units (stored as buffers).
     architecture : str
         Registry name the sizes came from, kept for the model card (``"custom"`` otherwise).
+    decoder_output_relu : bool
+        End the decoder with a ReLU (True: the default of a plain U-Net, and of every
+        checkpoint written before this option existed) or with a batch norm (False, the
+        registry's choice: a signed feature into the linear heads, see
+        :class:`~inspection.weld.nn.decoders.UNetDecoder`).
     """
 
     def __init__(
@@ -146,6 +155,7 @@ class WeldNet(nn.Module):
         mean: Sequence[float] = (0.5, 0.5, 0.5),
         std: Sequence[float] = (0.25, 0.25, 0.25),
         architecture: str = "custom",
+        decoder_output_relu: bool = True,
     ) -> None:
         super().__init__()
         if len(class_names) != num_classes:
@@ -156,7 +166,9 @@ class WeldNet(nn.Module):
             raise ValueError(f"input_scale must be in (0, 1], got {input_scale}")
         self.normalize = Normalize(tuple(mean), tuple(std))  # type: ignore[arg-type]
         self.encoder = ResNetEncoder(3, stem_width, widths, depths)
-        self.decoder = UNetDecoder(self.encoder.out_channels, decoder_channels)
+        self.decoder = UNetDecoder(
+            self.encoder.out_channels, decoder_channels, output_relu=bool(decoder_output_relu)
+        )
         self.segmentation_head = SegmentationHead(self.decoder.out_channels, num_classes)
         self.depth_head = DepthHead(self.decoder.out_channels) if depth_head else None
         self.architecture = architecture
@@ -172,6 +184,7 @@ class WeldNet(nn.Module):
             "depth_head": bool(depth_head),
             "class_names": list(self.class_names),
             "input_scale": self.input_scale,
+            "decoder_output_relu": bool(decoder_output_relu),
         }
 
     @property
@@ -244,7 +257,7 @@ def create_model(
         Defaults to :data:`CLASS_NAMES`; its length sets the number of classes.
     **overrides
         Replace registry sizes: ``stem_width``, ``widths``, ``depths``,
-        ``decoder_channels``, ``input_scale``.
+        ``decoder_channels``, ``input_scale``, ``decoder_output_relu``.
 
     Raises
     ------

@@ -204,3 +204,24 @@ def test_default_checkpoint_is_small():
     buffer = io.BytesIO()
     torch.save(save_checkpoint(create_model()), buffer)
     assert buffer.tell() < 4 * 2**20
+
+
+def test_registry_decoder_ends_signed_and_old_checkpoints_keep_their_relu():
+    net = create_model()
+    last = net.decoder.blocks[-1].conv2
+    assert not any(isinstance(m, torch.nn.ReLU) for m in last)
+    assert all(any(isinstance(m, torch.nn.ReLU) for m in b.conv2) for b in net.decoder.blocks[:-1])
+    with torch.no_grad():
+        feature = net.decoder(net.encoder(net.normalize(torch.rand(1, 3, 32, 32))))
+    assert (feature < 0).any()  # the heads see a signed feature
+    # A checkpoint written before the option (no key in kwargs) rebuilds with the ReLU.
+    state = save_checkpoint(create_model(decoder_output_relu=True))
+    old = {
+        **state,
+        "kwargs": {k: v for k, v in state["kwargs"].items() if k != "decoder_output_relu"},
+    }
+    restored = load_model(old)
+    assert restored.config["decoder_output_relu"] is True
+    assert isinstance(restored.decoder.blocks[-1].conv2[-1], torch.nn.ReLU)
+    # Same parameters either way: the option only removes an activation.
+    assert set(state["state_dict"]) == set(save_checkpoint(net)["state_dict"])

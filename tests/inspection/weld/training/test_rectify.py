@@ -87,6 +87,15 @@ def test_to_raw_box_is_to_raw_inside_the_box_and_the_decision_matches(rois):
     np.testing.assert_array_equal(mask, want_mask)
     np.testing.assert_array_equal(conf, want_conf)
     assert mask.any()  # the multipliers make some pixels defect classes
+    # The component filter acts on the raw box as it would on the full frame.
+    from linesight.weld_model import ComponentFilter, drop_weak_components
+
+    rule = ComponentFilter((0.0, 3.0, 2.0), (0.0, 0.5, 0.6))
+    want_mask, want_conf = drop_weak_components(want_mask, want_conf, full, rule)
+    mask, conf = raw_class_decision(roi, p, m, components=rule)
+    np.testing.assert_array_equal(mask, want_mask)
+    np.testing.assert_array_equal(conf, want_conf)
+    assert 0 < np.count_nonzero(mask) < np.count_nonzero(class_decision(full, m)[0])
 
 
 def test_bad_inputs_name_the_problem(rois, cameras):
