@@ -9,6 +9,7 @@ Usage::
 
     .venv/bin/python benchmarks/paint_segment.py                 # 2048x1536, 7 x 2pi/7
     .venv/bin/python benchmarks/paint_segment.py --size 1024x768 --repeat 30
+    .venv/bin/python benchmarks/paint_segment.py --set whitened_tier=false   # A/B a setting
 
 The images are synthetic fringes with a few defects (or, when the project's simulator
 ``inspection.simulate.paint`` is installed and ``--simulated`` is given, one simulated
@@ -24,6 +25,8 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUME
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import json  # noqa: E402
 import platform  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
@@ -133,7 +136,17 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=15)
     ap.add_argument("--steps", type=int, default=7, help="number of phase steps (2 pi / N each)")
     ap.add_argument("--simulated", action="store_true", help="use one simulated segment")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        help="override a PaintConfig field in every configuration timed: key=value (JSON)",
+    )
     args = ap.parse_args()
+    overrides = {}
+    for item in args.set:
+        key, value = item.split("=", 1)
+        overrides[key.strip()] = json.loads(value)
     width, height = (int(v) for v in args.size.lower().split("x"))
     shifts = 2 * np.pi * np.arange(args.steps) / args.steps
     axis = "x"
@@ -174,15 +187,16 @@ def main() -> None:
         f"reference floor (plain numpy least-squares phase only): wall {floor_wall * 1e3:7.1f} ms, "
         f"cpu {floor_cpu * 1e3:7.1f} ms"
     )
-    configs = {"default config": PaintConfig()}
+    base = PaintConfig(**overrides)
+    if overrides:
+        print(f"overrides: {overrides}")
+    configs = {"default config": base}
     scale = width / 1024.0
     if abs(scale - 1.0) > 1e-9:
-        configs[f"PaintConfig().scaled({scale:g}) (same physical scales)"] = PaintConfig().scaled(
-            scale
-        )
+        configs[f"PaintConfig().scaled({scale:g}) (same physical scales)"] = base.scaled(scale)
     if abs(scale - round(scale)) < 1e-9 and round(scale) > 1:
         configs[f"PaintConfig(binning={round(scale)}) (same physical scales, binned)"] = (
-            PaintConfig(binning=round(scale))
+            dataclasses.replace(base, binning=round(scale))
         )
     for label, cfg in configs.items():
         inspect_segment(images, shifts, axis, cfg)  # warm-up (allocations, OpenCV dispatch)

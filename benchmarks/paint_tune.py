@@ -17,6 +17,8 @@ Usage::
     .venv/bin/python benchmarks/paint_tune.py --parts 24 --cache /tmp/paint_tune
     .venv/bin/python benchmarks/paint_tune.py --parts 24 --cache /tmp/paint_tune \\
         --set threshold_sigma=6 --sweep curved_threshold_factor=1.6,2.5,inf
+    .venv/bin/python benchmarks/paint_tune.py --cache /tmp/paint_tune \\
+        --variant "whitened_tier=false;washout_ratio=0"   # also score a variant
     .venv/bin/python benchmarks/paint_tune.py --config my_paint.toml   # [paint] table or flat
 
 With ``--cache DIR`` simulated parts are stored as compressed ``.npz`` files and reused
@@ -375,6 +377,12 @@ def main() -> None:
     ap.add_argument("--config", default=None, help="TOML/JSON paint config ([paint] table or flat)")
     ap.add_argument("--set", action="append", default=[], help="override a field: key=value (JSON)")
     ap.add_argument("--sweep", default=None, help="key=v1,v2,...: one run per value")
+    ap.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        help="also score a variant: 'key=value;key=value' (JSON values) on top of the config",
+    )
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--colours", default=",".join(COLOURS), help="comma list, cycled over parts")
     ap.add_argument("--verbose", action="store_true", help="print the per-segment table")
@@ -395,6 +403,12 @@ def main() -> None:
             d = base.to_dict()
             d[key] = _value(v)
             configs.append((f"{key}={v}", PaintConfig.from_dict(d)))
+    for text in args.variant:
+        d = base.to_dict()
+        for item in text.split(";"):
+            k, v = item.split("=", 1)
+            d[k.strip()] = _value(v)
+        configs.append((text, PaintConfig.from_dict(d)))
     colours = [c.strip() for c in args.colours.split(",")]
     jobs = [
         (s, colours[i % len(colours)], size, args.cache, [c for _, c in configs])

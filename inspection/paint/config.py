@@ -35,8 +35,10 @@ _PIXEL_LENGTH_FIELDS = (
     "curvature_window_px",
     "edge_margin_px",
     "max_extent_px",
+    "whitened_highpass_px",
+    "whitened_energy_px",
 )
-_PIXEL_AREA_FIELDS = ("min_area_px", "max_area_px", "curved_min_area_px")
+_PIXEL_AREA_FIELDS = ("min_area_px", "max_area_px", "curved_min_area_px", "tier_max_area_px")
 _PIXEL_STEP_FIELDS = ("coarse_step_px", "curvature_step_px")
 
 
@@ -107,6 +109,31 @@ class PaintConfig:
     hysteresis_ratio : float, default 0.5
         A pool member extends over connected pixels above ``hysteresis_ratio`` times its
         threshold.
+    whitened_tier : bool, default False
+        Also search the finest detection level for departures from the high-frequency
+        noise alone: the residual prewhitened by a Gaussian high-pass, its local energy
+        in sigmas of the whitened noise (the same ``threshold_sigma``). The texture's
+        curvature dominates the plain residual's noise; sharp small defects (dirt,
+        spits) stand out of the whitened one. Where its members overlap those of the
+        pyramid levels, the pyramid's are kept. Off by default for speed: on five tuning
+        sets it added 0.00-0.01 per-segment F (white F -0.16 to +0.10) for 25-65 % more
+        time per segment (docs/paint.md).
+    whitened_highpass_px : float, default 1.5
+        Gaussian sigma (px) of the low-pass removed by the prewhitening.
+    whitened_energy_px : float, default 1.0
+        Gaussian sigma (px) of the window of the whitened tier's local energy.
+    tier_max_area_px : int, default 40
+        Members of the whitened tier are sharp small defects: dirt and spits of at most
+        1.5 mm, 7 px across, about 40 px; they must also wash the fringes out (see
+        ``washout_ratio``). Larger tier members are removed
+        (``"size"``; larger defects are the pyramid levels' to find; on the tuning parts
+        the large ones were the part's feature lines and rolled edges).
+    tier_min_period_px : float, default 6.0
+        The whitened tier searches only where the local fringe period is at least this
+        long, by the background derivative and by the mean ``|D|`` of the coarse cell:
+        denser fringes alias into high-frequency energy of their own (on the tuning parts, strong false members on feature lines at
+        periods of 2-5.6 px; the flat paint has 13-17 px). A limit of the pixel grid, so
+        :meth:`scaled` leaves it alone.
 
     Size / noise filter
 
@@ -153,9 +180,13 @@ class PaintConfig:
     curved_small_threshold_factor : float, default inf
         ...unless their peak reaches this factor times ``threshold_sigma`` (``inf``: never).
         Sharp small dirt (0.5-1 mm, 2-4 px) in a curved region scores tens of sigmas.
-
-    Edge filter
-
+    washout_ratio : float, default 0.3
+        ...or unless the fringes wash out at them: the lowest modulation of the member's
+        fused region is at most this fraction of the surrounding modulation (0: never).
+        Steep dirt spreads the rays one pixel collects over many screen points and the
+        fringes vanish there (0.02-0.11 at the dirt of the tuning parts), while a fringe
+        distorted by the surface's curvature or an aliasing point keeps them (0.7-0.95).
+        Members of the whitened tier must wash out too.
     edge_filter : bool, default True
     edge_margin_px : float, default 6.0
         Band (px) along the fringe-region boundary and the image border.
@@ -208,6 +239,11 @@ class PaintConfig:
     detection_levels: tuple[int, ...] = (0, 1, 2)
     threshold_sigma: float = 7.0
     hysteresis_ratio: float = 0.5
+    whitened_tier: bool = False
+    whitened_highpass_px: float = 1.5
+    whitened_energy_px: float = 1.0
+    tier_min_period_px: float = 6.0
+    tier_max_area_px: int = 40
     min_area_px: int = 2
     max_area_px: int = 400
     max_extent_px: float = 60.0
@@ -222,6 +258,7 @@ class PaintConfig:
     curved_threshold_factor: float = 1.6
     curved_min_area_px: int = 6
     curved_small_threshold_factor: float = math.inf
+    washout_ratio: float = 0.3
     edge_filter: bool = True
     edge_margin_px: float = 6.0
     edge_max_fraction: float = 0.5
@@ -269,6 +306,7 @@ class PaintConfig:
             "min_fringe_area_fraction",
             "edge_max_fraction",
             "footprint_fraction",
+            "washout_ratio",
         ):
             need(0.0 <= getattr(self, name) <= 1.0, name, "must lie in [0, 1]")
         for name in (
@@ -281,6 +319,7 @@ class PaintConfig:
             "max_area_px",
             "max_extent_px",
             "curved_min_area_px",
+            "tier_max_area_px",
             "merge_radius_mm",
         ):
             need(getattr(self, name) >= 0, name, "must be >= 0")
@@ -293,6 +332,9 @@ class PaintConfig:
             "reference_mm_per_px",
             "hough_min_length_px",
             "hough_threshold",
+            "whitened_highpass_px",
+            "whitened_energy_px",
+            "tier_min_period_px",
         ):
             need(getattr(self, name) > 0, name, "must be > 0")
         need(0.0 < self.hysteresis_ratio <= 1.0, "hysteresis_ratio", "must lie in (0, 1]")

@@ -18,7 +18,13 @@ import numpy as np
 
 from inspection.paint._validate import check_image, check_same_shape
 
-__all__ = ["curved_regions", "fringe_line_angle_spread", "passes_size_filter", "is_edge_artefact"]
+__all__ = [
+    "curved_regions",
+    "fringe_line_angle_spread",
+    "passes_size_filter",
+    "is_edge_artefact",
+    "modulation_drop",
+]
 
 TWO_PI = 2.0 * np.pi
 # Canny thresholds on the 8-bit wrapped phase (0..255 over one period, Sobel 3x3, L1
@@ -247,3 +253,49 @@ def is_edge_artefact(
         return False
     in_band = float(np.mean(boundary_distance_px[footprint] < margin_px))
     return in_band > max_fraction
+
+
+def modulation_drop(
+    footprint: np.ndarray, modulation: np.ndarray, region: np.ndarray, *, ring_px: int = 6
+) -> float:
+    """Fringe modulation in a member's footprint relative to its surroundings.
+
+    A sharp defect (dirt, spits: 0.5-1.5 mm, slopes of several mrad that change within a
+    pixel) spreads the rays that one pixel collects over many screen points, so the
+    fringes wash out there and the modulation ``B`` drops well below that of the
+    surrounding paint. The aliasing departures of dense fringes on a curved feature line,
+    or a texture peak, leave ``B`` as it is around them. On the tuning parts, over the
+    members' fused regions, the dirt and spits the filters had lost scored 0.02-0.11, the
+    strong small false members on rolled lips and feature lines 0.4-0.95.
+
+    Parameters
+    ----------
+    footprint : ndarray of shape (h, w), bool
+        The member's footprint pixels, on a window around it.
+    modulation : ndarray of shape (h, w), float
+        ``B`` (grey levels) on the same window.
+    region : ndarray of shape (h, w), bool
+        Fringe region on the window; the surroundings are taken inside it only.
+    ring_px : int
+        Pixels within ``ring_px`` of the footprint (outside it) are its surroundings.
+
+    Returns
+    -------
+    float
+        ``min(B[footprint]) / median(B[surroundings])``; ``1.0`` when either is empty or
+        the surroundings have no modulation (no evidence of a drop).
+    """
+    check_same_shape([footprint, modulation, region], ["footprint", "modulation", "region"])
+    fp = np.asarray(footprint, bool)
+    if not fp.any():
+        return 1.0
+    size = 2 * int(ring_px) + 1
+    grown = cv2.dilate(fp.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
+    ring = grown & ~fp & np.asarray(region, bool)
+    if not ring.any():
+        return 1.0
+    b = np.asarray(modulation, np.float32)
+    around = float(np.median(b[ring]))
+    if not around > 0:
+        return 1.0
+    return float(b[fp].min()) / around

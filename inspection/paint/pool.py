@@ -14,6 +14,14 @@ The departure is measured in noise sigmas. The phase noise of a least-squares fr
 rim of the fringe region). The score is therefore ``|D - background| * B / c``, with ``c``
 a robust (median absolute deviation) estimate of the noise of ``(D - background) * B`` over
 the segment's fringe region, so one threshold in sigmas holds on every colour.
+
+That residual is not white: its spectrum falls by two to four orders of magnitude from
+the lowest spatial frequencies to the Nyquist limit (measured on the tuning parts), as the
+orange peel's own curvature and what the background leaves of the part's shape dominate
+it. ``c`` is therefore set by the texture, and a sharp small defect (dirt, spits, 2-4 px
+at 0.22 mm/px), whose energy sits at the high frequencies, scores only a few of those
+sigmas. :func:`whitened_departure_score` measures departures against the high-frequency
+noise alone (a prewhitening high-pass, then the local energy of the result).
 """
 
 from __future__ import annotations
@@ -25,10 +33,16 @@ import numpy as np
 
 from inspection.paint._validate import check_image, check_same_shape
 
-__all__ = ["derivative_background", "noise_scale", "departure_score"]
+__all__ = [
+    "derivative_background",
+    "noise_scale",
+    "departure_score",
+    "whitened_departure_score",
+]
 
 _MAD_TO_SIGMA = 1.4826
 _MAX_NOISE_SAMPLES = 1 << 16
+_TIER_SAMPLES = 1 << 14
 
 
 def _blur(x: np.ndarray, sigma: float) -> np.ndarray:
@@ -199,3 +213,110 @@ def departure_score(
     diff = cv2.absdiff(derivative, background)
     scale = 0.0 if not np.isfinite(noise) else 1.0 / noise
     return cv2.multiply(diff, modulation, scale=scale)
+
+
+def _gaussian(x: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian blur with a 3-sigma kernel (zero outside the image)."""
+    size = 2 * int(math.ceil(3.0 * sigma)) + 1
+    return cv2.GaussianBlur(x, (size, size), sigma, borderType=cv2.BORDER_CONSTANT)
+
+
+def _gaussian_peak_weight(sigma: float) -> float:
+    """Centre weight of the 2-D kernel :func:`_gaussian` uses for ``sigma``."""
+    k1 = cv2.getGaussianKernel(2 * int(math.ceil(3.0 * sigma)) + 1, sigma, cv2.CV_64F)
+    return float(k1.max()) ** 2
+
+
+def _subsample_median(x: np.ndarray, m: np.ndarray, samples: int) -> float | None:
+    """Median of ``x`` over ``m`` on an evenly strided subsample of about ``samples``
+    pixels (``None`` when ``m`` is empty there)."""
+    h, w = x.shape
+    stride = max(1, int(np.ceil(np.sqrt(h * w / samples))))
+    sub_m = m[::stride, ::stride]
+    if not sub_m.any():
+        return None
+    return float(np.median(x[::stride, ::stride][sub_m]))
+
+
+def whitened_departure_score(
+    derivative: np.ndarray,
+    background: np.ndarray,
+    modulation: np.ndarray,
+    mask: np.ndarray,
+    *,
+    highpass_sigma_px: float,
+    energy_sigma_px: float,
+) -> np.ndarray:
+    """Local energy of the prewhitened departure, in sigmas of the high-frequency noise.
+
+    1. residual ``r = (D - background) * B`` (noise made uniform over the modulation, as
+       in :func:`departure_score`);
+    2. prewhitening: ``h = r - G_hp * r``, the Gaussian low-pass taken as a normalised
+       convolution over ``mask`` (no bias at the fringe-region boundary). The residual's
+       spectrum is red (texture curvature); removing what varies over more than a few
+       pixels flattens it, so the scale of ``h`` is that of the measurement noise, not of
+       the texture;
+    3. ``h`` in robust sigmas: ``h / c_h``, ``c_h`` the normal-consistent MAD of ``h`` over
+       ``mask``;
+    4. local energy above the noise floor: ``e = G_e * (h / c_h)^2``,
+       ``score = sqrt(max(e - median(e), 0) / w0)``, ``w0`` the centre weight of ``G_e``
+       and the median over ``mask``. A single-pixel departure of ``a`` sigmas scores
+       about ``a``, plain noise mostly 0 (so the hysteresis threshold keeps its meaning);
+       the scattered positive and negative pixels of a sharp defect's derivative
+       signature add in quadrature instead of cancelling (a linear matched filter would
+       need the signature, which the strong local slopes of dirt scramble).
+
+    Both medians are taken on an evenly strided subsample of about 16384 pixels (noise is
+    stationary; the standard error of the MAD is then about 1 %). A full per-segment
+    spectral estimate (Welch) with an FFT matched filter was not used: it costs several
+    FFTs of the image, while this is a few passes of OpenCV kernels (within the 0.05 s
+    per segment budget) and flattens the measured spectra to within a factor of a few
+    over the band of sharp defects.
+
+    Parameters
+    ----------
+    derivative, background : ndarray of shape (h, w), float32
+        Signed phase derivative and its background (rad/px), one pyramid level.
+    modulation : ndarray of shape (h, w), float32
+        ``B``, grey levels.
+    mask : ndarray of shape (h, w), bool
+        Where to search (the fringe region, or part of it); ``h`` is 0 outside, so the
+        score there is at most the energy that the window spreads over the boundary.
+    highpass_sigma_px : float
+        Sigma (px of this grid) of the Gaussian low-pass removed (the prewhitening).
+    energy_sigma_px : float
+        Sigma (px) of the Gaussian window of the local energy.
+
+    Returns
+    -------
+    ndarray of shape (h, w), float32
+        Score in sigmas of the whitened noise (0 everywhere when ``mask`` is empty or the
+        whitened residual is 0).
+    """
+    check_same_shape(
+        [derivative, background, modulation, mask],
+        ["derivative", "background", "modulation", "mask"],
+    )
+    if not (highpass_sigma_px > 0 and energy_sigma_px > 0):
+        raise ValueError(
+            "highpass_sigma_px and energy_sigma_px: must be > 0, got "
+            f"{highpass_sigma_px!r} and {energy_sigma_px!r}"
+        )
+    mb = np.asarray(mask, bool)
+    m = mb.astype(np.float32)
+    d = np.asarray(derivative, np.float32)
+    r = cv2.multiply(cv2.subtract(d, np.asarray(background, np.float32)), modulation)
+    cv2.multiply(r, m, dst=r)
+    weight = cv2.max(_gaussian(m, highpass_sigma_px), 1e-3)
+    h = cv2.subtract(r, cv2.divide(_gaussian(r, highpass_sigma_px), weight))
+    cv2.multiply(h, m, dst=h)
+    mad = _subsample_median(cv2.absdiff(h, 0.0), mb, _TIER_SAMPLES)
+    if mad is None or not mad > 0:
+        return np.zeros_like(h)
+    c_h = _MAD_TO_SIGMA * mad
+    energy = _gaussian(cv2.multiply(h, h), energy_sigma_px)
+    floor = _subsample_median(energy, mb, _TIER_SAMPLES) or 0.0
+    # (e - floor) / (c_h^2 w0) in one pass, then the square root of its positive part
+    scale = 1.0 / (c_h * c_h * _gaussian_peak_weight(energy_sigma_px))
+    excess = cv2.addWeighted(energy, scale, energy, 0.0, -floor * scale)
+    return cv2.sqrt(cv2.max(excess, 0.0))

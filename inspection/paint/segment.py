@@ -7,7 +7,8 @@
 2. phase derivative along the pattern axis (Eq. 4, from the wrapped phase),
 3. fringe-region segmentation (:mod:`inspection.paint.fringe`, section 3.2),
 4. defect pool: departures of the derivative from its smooth background, in noise sigmas,
-   on a small pyramid (:mod:`inspection.paint.pool`, section 3.3),
+   on a small pyramid (:mod:`inspection.paint.pool`, section 3.3), plus the whitened tier
+   for sharp small defects on the finest level (not in the paper),
 5. the three false-defect filters (:mod:`inspection.paint.filters`),
 6. attributes of the surviving defects (:mod:`inspection.paint.attributes`, section 3.4).
 
@@ -36,7 +37,12 @@ from inspection.paint.attributes import (
     weighted_centroid,
 )
 from inspection.paint.config import PaintConfig
-from inspection.paint.filters import curved_regions, is_edge_artefact, passes_size_filter
+from inspection.paint.filters import (
+    curved_regions,
+    is_edge_artefact,
+    modulation_drop,
+    passes_size_filter,
+)
 from inspection.paint.fringe import fringe_region, saturated_pixels
 from inspection.paint.phase import (
     fit_fringe_model,
@@ -45,7 +51,12 @@ from inspection.paint.phase import (
     unwrap_phase,
     wrapped_phase,
 )
-from inspection.paint.pool import departure_score, derivative_background, noise_scale
+from inspection.paint.pool import (
+    departure_score,
+    derivative_background,
+    noise_scale,
+    whitened_departure_score,
+)
 
 __all__ = [
     "SegmentDefect",
@@ -129,7 +140,9 @@ class SegmentResult:
         Only with ``keep_maps=True``.
     rejected : list of (SegmentDefect, str)
         Pool members removed by a filter, with the filter's name (``"size"``,
-        ``"curvature"``, ``"edge"``): candidates for review and retraining selection.
+        ``"curvature"``, ``"edge"``, or ``"modulation"`` for a member of the whitened tier
+        that does not wash the fringes out): candidates for review and retraining
+        selection.
     """
 
     defects: list[SegmentDefect]
@@ -139,6 +152,8 @@ class SegmentResult:
 
 
 _MIN_LINE_PERIOD_PX = 6.0
+# Surroundings (px around the fused region) of the modulation-drop (washout) test.
+_MODULATION_RING_PX = 6
 # A member that spans at least this share of a too-large member's extent (and is no
 # stronger than it at its place) is the core of that shape residual
 # (see _inside_shape_residual).
@@ -147,10 +162,15 @@ _SHAPE_SHARE = 0.2
 
 @dataclass
 class _Level:
-    """The departure score (sigmas, float32) of one pyramid level: 2**k x 2**k px blocks."""
+    """The departure score (sigmas, float32) of one pyramid level: 2**k x 2**k px blocks.
+
+    ``whitened``: the score of the whitened tier on that level's grid
+    (:func:`~inspection.paint.pool.whitened_departure_score`), not the plain departure.
+    """
 
     k: int
     score: np.ndarray
+    whitened: bool = False
 
 
 @dataclass
@@ -477,6 +497,7 @@ def _stage_pool(wk: SegmentWork) -> None:
     # the bilinearly interpolated mask rises from 0.5 at the boundary to 1 half a cell in
     rim = min(1.0, 0.5 + 0.5 * cfg.edge_margin_px / step) if cfg.edge_filter else 0.5
     seed_cells = np.zeros(wk.coarse_shape, np.uint8)
+    resolved = _resolved_cells(wk) if cfg.whitened_tier else None
     for k in sorted(set(cfg.detection_levels)):
         der_k, mod_k = wk.pyramid[k]
         bg_grid, _ = wk.backgrounds[k]
@@ -484,16 +505,55 @@ def _stage_pool(wk: SegmentWork) -> None:
         mask_k = _up(mask_u8, der_k.shape, cv2.INTER_NEAREST)
         noise = noise_scale(der_k, bg_k, mod_k, mask_k > 0)
         level = _Level(k, departure_score(der_k, bg_k, mod_k, noise))
-        seeds = cv2.compare(level.score, t, cv2.CMP_GE)
         inner = cv2.compare(_up(mask_f, der_k.shape, cv2.INTER_LINEAR), rim - 1e-6, cv2.CMP_GE)
-        cv2.bitwise_and(seeds, inner, dst=seeds)
-        # a coarse cell holds a seed when any of its level-k pixels is one: the block mean
-        # of the 0/255 map is then at least 255 / f**2 (exact in uint8 up to f = 16)
-        f = step >> k
-        src = seeds if f <= 16 else seeds.astype(np.float32)
-        seed_cells |= (_area_down(src, wk.coarse_shape) > 0).astype(np.uint8)
+        seed_cells |= _seed_cells(wk, level, t, inner)
         wk.levels.append(level)
+        if cfg.whitened_tier and k == min(cfg.detection_levels):
+            f = 1 << k
+            tier_mask = _up(resolved, der_k.shape, cv2.INTER_NEAREST)
+            tier = whitened_departure_score(
+                der_k,
+                bg_k,
+                mod_k,
+                tier_mask > 0,
+                highpass_sigma_px=cfg.whitened_highpass_px / f,
+                energy_sigma_px=cfg.whitened_energy_px / f,
+            )
+            whitened = _Level(k, tier, whitened=True)
+            seed_cells |= _seed_cells(wk, whitened, t, inner)
+            wk.levels.append(whitened)
     wk.seed_cells = seed_cells
+
+
+def _resolved_cells(wk: SegmentWork) -> np.ndarray:
+    """Coarse cells (uint8 0/1) of the fringe region where the whitened tier may search:
+    the local fringe period is at least ``tier_min_period_px``.
+
+    Two readings of the period must agree: the background derivative (the signed
+    local fringe frequency) and the cell mean of ``|D|``. Near the sampling limit the
+    wrapped phase differences alias to values of either sign up to pi: their mean (the
+    background) can then look like a long period (0.1-0.3 rad/px on the simulator's
+    feature lines) while ``|D|`` averages about pi / 2. There the whitened energy
+    follows the aliasing, not defects.
+    """
+    freq = 2.0 * np.pi / wk.cfg.tier_min_period_px
+    ha, wa = wk.aligned
+    mean_abs = _area_down(np.abs(wk.derivative[:ha, :wa]), wk.coarse_shape)
+    ok = wk.mask_c & (np.abs(wk.bg_c) < freq) & (mean_abs < freq)
+    return ok.astype(np.uint8)
+
+
+def _seed_cells(wk: SegmentWork, level: _Level, threshold: float, inner: np.ndarray) -> np.ndarray:
+    """Coarse cells (uint8 0/1) holding a seed of ``level``: a score at or above
+    ``threshold`` inside ``inner`` (uint8 0/255 on the level's grid, the fringe region
+    away from its rim)."""
+    seeds = cv2.compare(level.score, threshold, cv2.CMP_GE)
+    cv2.bitwise_and(seeds, inner, dst=seeds)
+    # a coarse cell holds a seed when any of its level-k pixels is one: the block mean
+    # of the 0/255 map is then at least 255 / f**2 (exact in uint8 up to f = 16)
+    f = wk.step >> level.k
+    src = seeds if f <= 16 else seeds.astype(np.float32)
+    return (_area_down(src, wk.coarse_shape) > 0).astype(np.uint8)
 
 
 def _bilinear(grid: np.ndarray, x: np.ndarray, y: np.ndarray, step: int) -> np.ndarray:
@@ -615,13 +675,16 @@ class _Found:
     cand: Candidate
     verdict: str | None
     threshold: float
+    whitened: bool = False
 
 
 def _one_per_defect(found: list[_Found]) -> list[_Found]:
     """Pool members found at several levels are one defect: keep the strongest of each
-    group of overlapping fused regions."""
+    group of overlapping fused regions. Members of the whitened tier come after those of
+    the pyramid levels (its footprint of a larger defect may be only the sharp part, and
+    its scores are in other sigmas): it adds defects, it does not re-measure them."""
     out: list[_Found] = []
-    for f in sorted(found, key=lambda f: -f.cand.peak):
+    for f in sorted(found, key=lambda f: (f.whitened, -f.cand.peak)):
         if not any(f.cand.overlaps(o.cand) for o in out):
             out.append(f)
     return out
@@ -685,6 +748,11 @@ def _stage_candidates(wk: SegmentWork) -> None:
                     if _too_large(coarse, f, cfg):  # the part's shape (not noise)
                         shapes.append((coarse, f, score_k))
                     continue
+                if lv.whitened and coarse.area_px * f * f > cfg.tier_max_area_px:
+                    # the tier looks for sharp small defects; larger ones are the
+                    # pyramid levels' to find (and measure)
+                    too_large.append((_level_defect(coarse, f, x0, y0, t), "size"))
+                    continue
                 cand = coarse.upscaled(f)
                 win = cand.window
                 verdict, t_loc = _judge(
@@ -692,15 +760,19 @@ def _stage_candidates(wk: SegmentWork) -> None:
                     lambda c=cand, box=(cx0, cy0, cw, ch), o=(x0, y0): _curved_share(wk, c, box, o),
                     lambda w=win, g=geometry: g.distance(w, cfg.edge_margin_px),
                     cfg,
+                    lambda c=cand, g=geometry, o=(x0, y0): _modulation_drop(wk, g, c, o),
+                    needs_washout=lv.whitened,
                 )
                 if verdict is None:  # the dense centroid, for the defects reported
-                    e = energy.on(k, win)
+                    # the whitened tier's own score is dense on the pixel grid, and its
+                    # members are those the plain energy (texture included) cannot place
+                    e = score_k[win] if lv.whitened and k == 0 else energy.on(k, win)
                     inside = cand.region & geometry.mask[win]
                     floor = cfg.footprint_fraction * float(e[inside].max())
                     cx, cy = weighted_centroid(inside, np.maximum(e - floor, 0.0))
                     ox, oy = cand.origin
                     cand = dataclasses.replace(cand, centroid_px=(cx + ox, cy + oy))
-                found.append(_Found(k, cand, verdict, t_loc))
+                found.append(_Found(k, cand, verdict, t_loc, lv.whitened))
         kept = _one_per_defect([f for f in found if f.verdict is None])
         if cfg.shape_veto and shapes:
             for f in kept:
@@ -903,19 +975,49 @@ def _curved_share(
     return float(np.mean(wk.curvature.curved[cy, cx]))
 
 
+def _modulation_drop(
+    wk: SegmentWork, geometry: _RoiGeometry, cand: Candidate, origin: tuple[int, int]
+) -> float:
+    """:func:`~inspection.paint.filters.modulation_drop` of a member (pixel grid, ROI
+    frame) over its fused region, its surroundings taken within the region of interest.
+
+    The fused region, not the footprint: the score is weighted by the modulation, so the
+    pixels where a dirt washes the fringes out score low and lie beside the footprint
+    (on the tuning parts: lowest modulation 0.5-0.6 of the surroundings in the footprint
+    of such dirt, 0.02-0.11 in its fused region).
+    """
+    ring = _MODULATION_RING_PX
+    rows, cols = cand.window
+    h, w = geometry.mask.shape
+    r0, r1 = max(0, rows.start - ring), min(h, rows.stop + ring)
+    c0, c1 = max(0, cols.start - ring), min(w, cols.stop + ring)
+    footprint = np.zeros((r1 - r0, c1 - c0), bool)
+    footprint[rows.start - r0 : rows.stop - r0, cols.start - c0 : cols.stop - c0] = cand.region
+    region = geometry.mask[r0:r1, c0:c1]
+    x0, y0 = origin
+    b = wk.modulation[y0 + r0 : y0 + r1, x0 + c0 : x0 + c1]
+    return modulation_drop(footprint & region, b, region, ring_px=ring)
+
+
 def _judge(
     cand: Candidate,
     curved_share: Callable[[], float],
     distance: Callable[[], np.ndarray],
     cfg: PaintConfig,
+    drop: Callable[[], float] = lambda: 1.0,
+    *,
+    needs_washout: bool = False,
 ) -> tuple[str | None, float]:
     """Apply the edge and curvature filters (the size filter came first, on the member's
     own level grid); return (rejecting filter or None, the threshold that applies).
 
-    ``curved_share()`` is the share of the footprint in the curved region and
-    ``distance()`` the boundary distance on the member's window; both are computed only
-    when their filter is reached (the edge filter goes first: it is the cheaper one, and
-    most members near region edges end there).
+    ``curved_share()`` is the share of the footprint in the curved region,
+    ``distance()`` the boundary distance on the member's window and ``drop()`` the
+    member's modulation relative to its surroundings; each is computed only when its
+    filter is reached (the edge filter goes first: it is the cheaper one, and most
+    members near region edges end there). A member with ``needs_washout`` (of the
+    whitened tier) must also wash the fringes out (``drop() <= washout_ratio``), else
+    it is rejected as ``"modulation"``.
     """
     t = float(cfg.threshold_sigma)
     if cfg.edge_filter and is_edge_artefact(
@@ -927,15 +1029,23 @@ def _judge(
         return "edge", t
     if cfg.curvature_filter and curved_share() >= 0.5:
         t_curved = t * cfg.curved_threshold_factor
+        if cand.peak < t_curved:
+            return "curvature", t_curved
         # small members need the curved minimum area, unless they are strong enough that
-        # neither noise nor a distorted fringe explains them (sharp dirt is 2-4 px)
-        small_ok = cand.peak >= t * cfg.curved_small_threshold_factor
-        if cand.peak < t_curved or not (
-            small_ok or passes_size_filter(cand.area_px, cfg.curved_min_area_px)
+        # neither noise nor a distorted fringe explains them, or they wash the fringes
+        # out as sharp dirt does (2-4 px) and a distorted fringe does not
+        if not (
+            passes_size_filter(cand.area_px, cfg.curved_min_area_px)
+            or cand.peak >= t * cfg.curved_small_threshold_factor
+            or drop() <= cfg.washout_ratio
         ):
             return "curvature", t_curved
-        return None, t_curved
-    return None, t
+        verdict, t_loc = None, t_curved
+    else:
+        verdict, t_loc = None, t
+    if needs_washout and drop() > cfg.washout_ratio:
+        return "modulation", t_loc
+    return verdict, t_loc
 
 
 def _to_defect(cand: Candidate, x0: int, y0: int, threshold: float) -> SegmentDefect:

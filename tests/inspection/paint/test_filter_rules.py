@@ -1,5 +1,5 @@
 """The candidate rules of the segment stage: the shape-residual veto and the curved-region
-rule for small, strong members (known answers on tiny score maps)."""
+rule for small members: strong or washing the fringes out (known answers on tiny maps)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import pytest
 
 from inspection.paint import PaintConfig
 from inspection.paint.attributes import fused_candidates
+from inspection.paint.filters import modulation_drop
 from inspection.paint.segment import _inside_shape_residual, _judge, _too_large
 
 
@@ -120,3 +121,53 @@ def test_curved_small_threshold_factor_below_one_is_refused():
 def test_shape_veto_can_be_switched_off_and_round_trips():
     cfg = PaintConfig(shape_veto=False, curved_small_threshold_factor=4.0)
     assert PaintConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def _verdict_with_drop(cand, cfg: PaintConfig, drop: float, curved: float = 1.0, **kw):
+    far = lambda: np.full(cand.pixels.shape, 100.0, np.float32)  # noqa: E731
+    return _judge(cand, lambda: curved, far, cfg, lambda: drop, **kw)
+
+
+@pytest.mark.parametrize(
+    ("drop", "peak", "verdict"),
+    [
+        (0.05, 20.0, None),  # fringes washed out: sharp dirt, kept at the curved threshold
+        (0.8, 20.0, "curvature"),  # modulation as around it: a distorted fringe
+        (0.05, 10.0, "curvature"),  # a drop does not lower the curved threshold (11.2)
+    ],
+)
+def test_small_member_in_a_curved_region_passes_when_its_modulation_drops(drop, peak, verdict):
+    cfg = PaintConfig()
+    assert _verdict_with_drop(_one_member(3, peak), cfg, drop)[0] == verdict
+    off = PaintConfig(washout_ratio=0.0)
+    assert _verdict_with_drop(_one_member(3, peak), off, drop)[0] == "curvature"
+
+
+def test_modulation_drop_is_the_footprint_minimum_over_the_surroundings():
+    b = np.full((21, 21), 60.0, np.float32)
+    b[10, 10] = 15.0
+    b[10, 11] = 30.0
+    fp = np.zeros(b.shape, bool)
+    fp[10, 10:12] = True
+    region = np.ones(b.shape, bool)
+    assert modulation_drop(fp, b, region) == pytest.approx(0.25)
+    region[:, 14:] = False  # surroundings only inside the fringe region
+    b[:, 14:] = 0.0
+    assert modulation_drop(fp, b, region) == pytest.approx(0.25)
+    assert modulation_drop(np.zeros_like(fp), b, region) == 1.0  # no footprint, no evidence
+    assert modulation_drop(fp, np.zeros_like(b), region) == 1.0  # no modulation around
+
+
+@pytest.mark.parametrize(
+    ("drop", "curved", "verdict"),
+    [(0.05, 0.0, None), (0.6, 0.0, "modulation"), (0.05, 1.0, None), (0.6, 1.0, "modulation")],
+)
+def test_a_whitened_tier_member_must_wash_the_fringes_out(drop, curved, verdict):
+    cand = _one_member(8, 30.0)  # passes the curved minimum area and threshold
+    assert _verdict_with_drop(cand, PaintConfig(), drop, curved, needs_washout=True)[0] == verdict
+    assert _verdict_with_drop(cand, PaintConfig(), drop, curved)[0] is None  # pyramid member
+
+
+def test_washout_ratio_outside_zero_one_is_refused():
+    with pytest.raises(ValueError, match="washout_ratio"):
+        PaintConfig(washout_ratio=1.5)
