@@ -20,6 +20,12 @@ Usage::
     .venv/bin/python benchmarks/paint_tune.py --cache /tmp/paint_tune \\
         --variant "whitened_tier=false;washout_ratio=0"   # also score a variant
     .venv/bin/python benchmarks/paint_tune.py --config my_paint.toml   # [paint] table or flat
+    .venv/bin/python benchmarks/paint_tune.py --cache /tmp/paint_tune --jobs 2 --verbose \\
+        --blocks 100:24,200:16,300:12,400:24,500:12   # pool five tuning sets, 100 parts
+
+With ``--blocks SEED0:N,...`` the sets are pooled (TP / FP / FN summed per segment; colours
+cycled within each set, as ``--seed0 SEED0 --parts N`` does) and each set's Average and
+white F is printed on its own line after the pooled report.
 
 With ``--cache DIR`` simulated parts are stored as compressed ``.npz`` files and reused
 (simulation is the slow part: about half a minute per part at 1024x768).
@@ -327,6 +333,31 @@ def report(scores: list[PartScore], label: str, verbose: bool) -> tuple[float, .
     return seg
 
 
+def block_summary(scores: list[PartScore]) -> tuple[float, float, float, float]:
+    """Per-segment Average R, P, F and white F of one set of parts, without the tables."""
+    seg_rows: dict[int, Counts] = defaultdict(Counts)
+    white = Counts()
+    for s in scores:
+        for n, c in s.per_segment.items():
+            seg_rows[n].add(c)
+            if s.colour == "white":
+                white.add(c)
+    mr, mp, mf, _ = _average_only(seg_rows)
+    return mr, mp, mf, f_measure(white.precision, white.recall)
+
+
+def parse_blocks(text: str) -> list[tuple[int, int]]:
+    """``"100:24,200:16"`` -> ``[(100, 24), (200, 16)]`` (first seed, number of parts)."""
+    out = []
+    for item in text.split(","):
+        try:
+            seed0, n = (int(v) for v in item.split(":"))
+        except ValueError:
+            sys.exit(f"--blocks: {item!r} is not SEED0:PARTS (e.g. 100:24)")
+        out.append((seed0, n))
+    return out
+
+
 def _total(rows: dict[int, Counts]) -> Counts:
     c = Counts()
     for v in rows.values():
@@ -383,16 +414,22 @@ def main() -> None:
         default=[],
         help="also score a variant: 'key=value;key=value' (JSON values) on top of the config",
     )
+    ap.add_argument(
+        "--blocks",
+        default=None,
+        help="pool several sets: SEED0:PARTS,SEED0:PARTS,... (replaces --seed0/--parts)",
+    )
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--colours", default=",".join(COLOURS), help="comma list, cycled over parts")
     ap.add_argument("--verbose", action="store_true", help="print the per-segment table")
     args = ap.parse_args()
-    seeds = range(args.seed0, args.seed0 + args.parts)
-    if seeds.start < TUNING_SEEDS.start or seeds.stop > TUNING_SEEDS.stop:
-        sys.exit(
-            f"seeds {seeds.start}..{seeds.stop - 1} leave the tuning range 100-999 "
-            "(seeds >= 1000 are reserved for evaluation)"
-        )
+    blocks = parse_blocks(args.blocks) if args.blocks else [(args.seed0, args.parts)]
+    for seed0, n in blocks:
+        if seed0 < TUNING_SEEDS.start or seed0 + n > TUNING_SEEDS.stop:
+            sys.exit(
+                f"seeds {seed0}..{seed0 + n - 1} leave the tuning range 100-999 "
+                "(seeds >= 1000 are reserved for evaluation)"
+            )
     size = tuple(int(v) for v in args.size.lower().split("x"))
     base = load_config(args.config, args.set)
     configs = [("config", base)]
@@ -411,9 +448,11 @@ def main() -> None:
         configs.append((text, PaintConfig.from_dict(d)))
     colours = [c.strip() for c in args.colours.split(",")]
     jobs = [
-        (s, colours[i % len(colours)], size, args.cache, [c for _, c in configs])
-        for i, s in enumerate(seeds)
+        (seed0 + i, colours[i % len(colours)], size, args.cache, [c for _, c in configs])
+        for seed0, n in blocks
+        for i in range(n)
     ]
+    block_of = [seed0 for seed0, n in blocks for _ in range(n)]
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
             results = list(ex.map(_work, jobs))
@@ -422,6 +461,15 @@ def main() -> None:
     summary = []
     for k, (label, _) in enumerate(configs):
         summary.append((label, report([r[k] for r in results], label, args.verbose)))
+        if len(blocks) > 1:
+            for seed0, n in blocks:
+                r, p, f, wf = block_summary(
+                    [res[k] for res, b in zip(results, block_of, strict=True) if b == seed0]
+                )
+                print(
+                    f"  set {seed0}-{seed0 + n - 1} ({n} parts): Average F {_fmt(f)} "
+                    f"(R {_fmt(r)}, P {_fmt(p)}); white F {_fmt(wf)}"
+                )
     if len(configs) > 1:
         print(
             "\nsweep: "

@@ -211,7 +211,15 @@ class PaintConfig:
     Overrides
 
     segment_overrides : mapping of int to mapping of str to value
-        Field overrides for single segments, e.g. ``{9: {"threshold_sigma": 6.5}}``.
+        Field overrides for single segments, e.g. ``{9: {"threshold_sigma": 6.5}}``. Default
+        ``{11: {"threshold_sigma": 9.0}, 23: {"threshold_sigma": 9.0}}``: the two segments of
+        the simulated bumper whose false defects sit on part features at region edges
+        (segment 11's left image border, segment 23's lip and feature line). On the 88
+        pooled tuning parts (seeds 100-123, 200-215, 300-311, 400-423, 500-511) 9 sigmas
+        removed 2 of 2 false defects on segment 11 and 3 of 5 on segment 23 and lost no
+        true defect (docs/paint.md). A segment's ``threshold_sigma`` also replaces the
+        white colour override there (the segment override is applied last). Giving
+        ``segment_overrides`` replaces the whole table (pass ``{}`` for none).
     colour_overrides : mapping of str to mapping of str to value
         Field overrides for a part colour (archive-v1 ``part.colour``, free text, matched
         case-insensitively). Default ``{"white": {"threshold_sigma": 8.0}}``: on white
@@ -265,7 +273,9 @@ class PaintConfig:
     fuse_px: int = 4
     footprint_fraction: float = 0.25
     merge_radius_mm: float = 2.0
-    segment_overrides: Mapping[int, Mapping[str, Any]] = field(default_factory=dict)
+    segment_overrides: Mapping[int, Mapping[str, Any]] = field(
+        default_factory=lambda: {11: {"threshold_sigma": 9.0}, 23: {"threshold_sigma": 9.0}}
+    )
     colour_overrides: Mapping[str, Mapping[str, Any]] = field(
         default_factory=lambda: {"white": {"threshold_sigma": 8.0}}
     )

@@ -121,3 +121,17 @@ def test_for_pixel_size_bins_fine_images_only():
 
     with pytest.raises(ValueError, match="mm_per_px"):
         cfg.for_pixel_size(0.0)
+
+
+def test_defaults_carry_the_tuned_segment_overrides():
+    cfg = PaintConfig()
+    assert cfg.segment_overrides == {11: {"threshold_sigma": 9.0}, 23: {"threshold_sigma": 9.0}}
+    assert cfg.colour_overrides == {"white": {"threshold_sigma": 8.0}}
+    assert cfg.for_segment(23).threshold_sigma == 9.0
+    assert cfg.for_segment(11).threshold_sigma == 9.0
+    assert cfg.for_segment(22).threshold_sigma == 7.0  # the neighbours keep the default
+    # the runner's order: colour first, then the segment (the segment override wins there)
+    assert cfg.for_colour("white").for_segment(23).threshold_sigma == 9.0
+    assert cfg.for_colour("white").for_segment(22).threshold_sigma == 8.0
+    # giving a table replaces the defaults
+    assert PaintConfig(segment_overrides={}).for_segment(23).threshold_sigma == 7.0
