@@ -861,20 +861,12 @@ def decision_views(model, archive: Archive, captures: Sequence[Capture]) -> list
     """Raw-pixel truth and class probabilities of labelled captures through the inference
     path (:func:`linesight.weld_model.segment_views` of a :class:`~linesight.weld_model.
     WeldModel`)."""
-    from linesight.weld_model import segment_views, station_rois
+    from linesight.weld_model import capture_rois, segment_views
 
     views = []
     for cap in captures:
-        cams = {n: Camera.from_calibration(n, cap.calibration.cameras[n]) for n in cap.cameras}
-        seams = cap.cad.info.weld_seams
-        rois = station_rois(
-            cams,
-            [np.asarray(s.polyline_mm, dtype=np.float64) for s in seams],
-            [float(s.width_mm) for s in seams],
-            margin_mm=model.roi_margin_mm,
-        )
         images = {cam: cap.view_image(cam) for cam in cap.cameras}
-        seg = segment_views(model, images, rois)
+        seg = segment_views(model, images, capture_rois(model, cap))
         for cam in cap.cameras:
             truth = archive.label_mask(cap, cam)
             if truth is None:

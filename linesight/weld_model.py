@@ -48,6 +48,7 @@ from inspection.weld.training.geometry import WindowHits, cast_window, scaled_sh
 from inspection.weld.training.rectify import DEFAULT_ROI_MARGIN_MM, RectifiedRoi, rectified_roi
 
 __all__ = [
+    "capture_rois",
     "DEFAULT_MODEL_FILE",
     "SINGLE_VIEW_MODES",
     "CaptureSegmentation",
@@ -691,6 +692,22 @@ def segment_capture(capture: Any, model_path: Path | str | None = None) -> Captu
         No CAD seam projects into a camera.
     """
     model = load_weld_model(model_path)
+    images = decode_views(capture)
+    return CaptureSegmentation(
+        model, segment_views(model, images, capture_rois(model, capture)), images
+    )
+
+
+def capture_rois(model: WeldModel, capture: Any) -> dict[str, RectifiedRoi]:
+    """The model's rectified weld window of every camera of a capture (:func:`station_rois`
+    with the capture's calibration, its CAD seams and ``model.roi_margin_mm``).
+
+    Raises
+    ------
+    ValueError
+        The calibration lacks one of the capture's cameras, or no CAD seam projects into a
+        camera.
+    """
     calibration = capture.calibration
     cameras = {}
     for name in capture.cameras:
@@ -700,11 +717,9 @@ def segment_capture(capture: Any, model_path: Path | str | None = None) -> Captu
             )
         cameras[name] = Camera.from_calibration(name, calibration.cameras[name])
     seams = capture.cad.info.weld_seams
-    rois = station_rois(
+    return station_rois(
         cameras,
         [np.asarray(s.polyline_mm, dtype=np.float64) for s in seams],
         [float(s.width_mm) for s in seams],
         margin_mm=model.roi_margin_mm,
     )
-    images = decode_views(capture)
-    return CaptureSegmentation(model, segment_views(model, images, rois), images)
