@@ -83,6 +83,7 @@ from inspection.weld.training import (
     seam_start_triangles,
     synthetic_capture_count,
     view_correspondence,
+    window_start_triangles,
 )
 from linesight import __version__
 from linesight.weld_model import ComponentFilter
@@ -138,6 +139,9 @@ class TrainingConfig:
         Weight of the cross-view term (Eq. 4); ``cross_view = False`` leaves it out.
     cross_view : bool
     lambda_depth : float
+    lambda_dice : float
+        Weight of the soft Dice term of the defect classes
+        (:func:`inspection.weld.nn.losses.soft_dice_loss`; 0 = the paper's objective).
     class_weights : (float, float, float) or None
         Cross-entropy class weights; None: ``sqrt(f_background / f_class)`` clipped to
         [1, 10] from the training labels.
@@ -173,6 +177,7 @@ class TrainingConfig:
     lambda_cv: float = 0.1
     cross_view: bool = True
     lambda_depth: float = 0.5
+    lambda_dice: float = 0.0
     class_weights: tuple[float, float, float] | None = None
     synthetic: bool = True
     defective_share: float = DEFAULT_DEFECTIVE_SHARE
@@ -510,6 +515,7 @@ def _prepare_hosts(ts: TrainingSet, config: TrainingConfig, progress: Progress) 
     rng = np.random.default_rng([config.seed, 2])
     hosts = choose_hosts(list(range(len(ts.clean_train))), count, rng)
     starts: dict[str, np.ndarray] = {}
+    far_starts: dict[str, np.ndarray] = {}
     out = []
     for k, h in enumerate(hosts):
         cap = ts.clean_train[int(h)]
@@ -518,11 +524,12 @@ def _prepare_hosts(ts: TrainingSet, config: TrainingConfig, progress: Progress) 
             starts[geom.key] = seam_start_triangles(
                 geom.surface, config.synthetic_settings.start_near_seam_mm
             )
+            far_starts[geom.key] = window_start_triangles(geom.surface, list(geom.hits.values()))
         windows = _read_views(archive, cap, geom, {})
         if windows is None:
             continue
         defects = sample_synthetic_defects(
-            geom.surface, rng, config.synthetic_settings, starts[geom.key]
+            geom.surface, rng, config.synthetic_settings, starts[geom.key], far_starts[geom.key]
         )
         full = geom.full_resolution_hits()
         masks = {
@@ -725,6 +732,7 @@ def train_network(
             optimizer=opt,
             lambda_cv=config.lambda_cv if config.cross_view else 0.0,
             lambda_depth=config.lambda_depth,
+            lambda_dice=config.lambda_dice,
             class_weights=torch.tensor(weights, dtype=torch.float32),
             seed=config.seed * 1000 + epoch,
             single_thread=config.single_thread,
@@ -748,9 +756,9 @@ def train_network(
 
 
 #: Candidate per-class probability multipliers (scratch, missing weld) for the decision.
-MULTIPLIER_GRID = (0.25, 0.35, 0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0)
+MULTIPLIER_GRID = (0.125, 0.18, 0.25, 0.35, 0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0)
 #: Candidate smallest defect components (raw pixels at the reference width), per class.
-MIN_AREA_GRID = (0.0, 10.0, 20.0, 40.0, 80.0, 160.0)
+MIN_AREA_GRID = (0.0, 10.0, 20.0, 40.0, 80.0, 160.0, 320.0)
 #: Candidate lowest component peak probabilities, per class.
 MIN_PEAK_GRID = (0.0, 0.4, 0.5, 0.6, 0.7, 0.8)
 #: What :func:`tune_decision` maximises, as written into the model card.

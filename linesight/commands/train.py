@@ -56,6 +56,11 @@ def train(
     lambda_depth: float = typer.Option(
         None, "--lambda-depth", help="Weight of the depth loss (default 0.5)."
     ),
+    lambda_dice: float = typer.Option(
+        None,
+        "--lambda-dice",
+        help="Weight of the soft Dice term of the defect classes (default 0: the paper's loss).",
+    ),
     defect_bias: float = typer.Option(
         None,
         "--defect-bias",
@@ -135,6 +140,7 @@ def train(
             lr=lr,
             lambda_cv=lambda_cv,
             lambda_depth=lambda_depth,
+            lambda_dice=lambda_dice,
             defect_bias=defect_bias,
             cross_view=False if no_cross_view else None,
             synthetic=False if no_synthetic else None,

@@ -41,6 +41,7 @@ from inspection.weld.nn.losses import (
     pixel_cross_entropy,
     pixel_to_grid,
     segmentation_objective,
+    soft_dice_loss,
     warp_to_view,
 )
 from inspection.weld.nn.model import (
@@ -109,6 +110,7 @@ __all__ = [
     "resize_rgb",
     "save_checkpoint",
     "segmentation_objective",
+    "soft_dice_loss",
     "synthesize_defect",
     "train_patch_gan",
     "train_segmenter",

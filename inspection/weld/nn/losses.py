@@ -35,6 +35,7 @@ __all__ = [
     "pixel_cross_entropy",
     "pixel_to_grid",
     "segmentation_objective",
+    "soft_dice_loss",
     "warp_to_view",
 ]
 
@@ -88,6 +89,66 @@ def pixel_cross_entropy(
         check_shape(class_weights, "class_weights", str(sizes["C"]))
         class_weights = class_weights.to(logits.dtype)
     return F.cross_entropy(logits, target.long(), weight=class_weights, ignore_index=ignore_index)
+
+
+def soft_dice_loss(
+    logits: torch.Tensor,
+    target: torch.Tensor,
+    *,
+    classes: tuple[int, ...] = (1, 2),
+    ignore_index: int = IGNORE_INDEX,
+    smooth: float = 1.0,
+) -> torch.Tensor:
+    """Soft Dice loss of the defect classes (not in the paper; an overlap term beside Eq. 3).
+
+    ``L_dice = mean_c [1 - (2 sum_i p_ic g_ic + s) / (sum_i p_ic + sum_i g_ic + s)]`` over the
+    classes ``c`` of ``classes`` that occur in ``target`` (sums over the whole batch, pixels
+    labelled ``ignore_index`` left out; ``p`` = softmax probabilities, ``g`` = one-hot
+    labels, ``s`` = ``smooth``). Classes absent from the batch contribute nothing, as in
+    segmentation_models_pytorch's multiclass ``DiceLoss``. Cross-entropy scores every pixel
+    alone, so a one-pixel-wide scratch costs little there; the Dice term scores the class's
+    overlap as a whole, which is what IoU measures.
+
+    Parameters
+    ----------
+    logits : Tensor of shape (B, C, H, W), float
+    target : Tensor of shape (B, H, W), integer
+    classes : tuple of int
+        Class indices scored (default: the two defect classes).
+    ignore_index : int
+    smooth : float
+        Additive smoothing (> 0 keeps the gradient finite on empty predictions).
+
+    Returns
+    -------
+    Tensor of shape (), float in [0, 1)
+        0 when no scored class occurs in ``target``.
+    """
+    sizes = check_shape(logits, "logits", "B C H W")
+    check_same_batch(
+        {
+            "logits": sizes,
+            "target": check_shape(target, "target", "B H W", "labels are (B, H, W) class indices"),
+        },
+        "B H W",
+    )
+    if target.is_floating_point():
+        raise TypeError(f"target must be an integer class-index tensor, got dtype {target.dtype}")
+    if smooth <= 0:
+        raise ValueError(f"smooth must be > 0, got {smooth}")
+    valid = (target != ignore_index).to(logits.dtype)
+    probs = logits.softmax(dim=1)
+    losses = []
+    for c in classes:
+        g = (target == c).to(logits.dtype)
+        if not bool(g.any()):
+            continue
+        p = probs[:, c] * valid
+        inter = (p * g).sum()
+        losses.append(1.0 - (2.0 * inter + smooth) / (p.sum() + g.sum() + smooth))
+    if not losses:
+        return logits.new_zeros(())
+    return torch.stack(losses).mean()
 
 
 def pixel_to_grid(uv_px: torch.Tensor, height: int, width: int) -> torch.Tensor:
@@ -290,6 +351,7 @@ class LossTerms(NamedTuple):
     total: torch.Tensor
     ce: torch.Tensor
     cv: torch.Tensor
+    dice: torch.Tensor | None = None
 
 
 def segmentation_objective(
@@ -301,12 +363,15 @@ def segmentation_objective(
     visible_b: torch.Tensor | None = None,
     *,
     lambda_cv: float = 0.1,
+    lambda_dice: float = 0.0,
     class_weights: torch.Tensor | None = None,
     ignore_index: int = IGNORE_INDEX,
     symmetric: bool = True,
     stop_gradient: bool = True,
 ) -> LossTerms:
-    """The paper's total objective ``L = L_seg + lambda * L_cv`` for one or two views.
+    """The paper's total objective ``L = L_seg + lambda * L_cv`` for one or two views, plus
+    an optional ``lambda_dice * L_dice`` (:func:`soft_dice_loss`, averaged over the views
+    with labels).
 
     ``L_seg`` is Eq. (3) averaged over the views given; ``L_cv`` is Eq. (4)
     (:func:`cross_view_kl` on the softmax of the logits), used when ``logits_b``,
@@ -322,6 +387,8 @@ def segmentation_objective(
     lambda_cv : float
         Weight of the consistency term (the paper does not publish its value; 0.1 keeps it
         below the CE term at initialisation).
+    lambda_dice : float
+        Weight of the Dice term (0: the paper's objective exactly; ``dice`` is then None).
     symmetric : bool
         Passed to :func:`cross_view_kl`; True by default here so that both views learn from
         each other in training (the paper's motivation holds for both views).
@@ -338,6 +405,11 @@ def segmentation_objective(
             logits_b, target_b, class_weights=class_weights, ignore_index=ignore_index
         )
         ce = 0.5 * (ce + ce_b)
+    dice = None
+    if lambda_dice:
+        dice = soft_dice_loss(logits_a, target_a, ignore_index=ignore_index)
+        if logits_b is not None and target_b is not None:
+            dice = 0.5 * (dice + soft_dice_loss(logits_b, target_b, ignore_index=ignore_index))
     cv = logits_a.new_zeros(())
     if logits_b is not None and grid_b_to_a is not None and visible_b is not None:
         cv = cross_view_kl(
@@ -348,4 +420,7 @@ def segmentation_objective(
             symmetric=symmetric,
             stop_gradient=stop_gradient,
         )
-    return LossTerms(ce + lambda_cv * cv, ce, cv)
+    total = ce + lambda_cv * cv
+    if dice is not None:
+        total = total + lambda_dice * dice
+    return LossTerms(total, ce, cv, dice)

@@ -129,6 +129,7 @@ def train_segmenter(
     weight_decay: float = 1e-4,
     lambda_cv: float = 0.1,
     lambda_depth: float = 0.5,
+    lambda_dice: float = 0.0,
     class_weights: torch.Tensor | None = None,
     ignore_index: int = IGNORE_INDEX,
     optimizer: torch.optim.Optimizer | None = None,
@@ -136,9 +137,10 @@ def train_segmenter(
     single_thread: bool = False,
     progress: bool = True,
 ) -> list[dict[str, float]]:
-    """Train a :class:`WeldNet` with ``L = L_seg + lambda_cv L_cv + lambda_depth L_depth``.
+    """Train a :class:`WeldNet` with ``L = L_seg + lambda_cv L_cv + lambda_dice L_dice +
+    lambda_depth L_depth``.
 
-    ``L_seg`` and ``L_cv`` as in :func:`~inspection.weld.nn.losses.segmentation_objective`
+    ``L_seg``, ``L_cv`` and ``L_dice`` as in :func:`~inspection.weld.nn.losses.segmentation_objective`
     (Eq. 3 and Eq. 4); ``L_depth`` is :func:`~inspection.weld.nn.depth.aligned_depth_l1` for
     batches with depth when the model has a depth head.
 
@@ -151,7 +153,7 @@ def train_segmenter(
     epochs : int
     lr, weight_decay : float
         AdamW settings (ignored when ``optimizer`` is given).
-    lambda_cv, lambda_depth : float
+    lambda_cv, lambda_depth, lambda_dice : float
     class_weights : Tensor of shape (C,), optional
     ignore_index : int
     optimizer : torch.optim.Optimizer, optional
@@ -165,7 +167,7 @@ def train_segmenter(
     Returns
     -------
     list of dict
-        One entry per step: ``epoch``, ``step``, ``loss``, ``ce``, ``cv``, ``depth``.
+        One entry per step: ``epoch``, ``step``, ``loss``, ``ce``, ``cv``, ``dice``, ``depth``.
     """
     _epochs(batches, epochs)
     history: list[dict[str, float]] = []
@@ -192,6 +194,7 @@ def train_segmenter(
                     batch.grid_b_to_a,
                     batch.visible_b,
                     lambda_cv=lambda_cv,
+                    lambda_dice=lambda_dice,
                     class_weights=class_weights,
                     ignore_index=ignore_index,
                 )
@@ -208,6 +211,7 @@ def train_segmenter(
                     "loss": float(total.detach()),
                     "ce": float(terms.ce.detach()),
                     "cv": float(terms.cv.detach()),
+                    "dice": 0.0 if terms.dice is None else float(terms.dice.detach()),
                     "depth": float(depth_loss.detach()),
                 }
                 history.append(record)

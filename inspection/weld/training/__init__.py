@@ -49,6 +49,7 @@ from inspection.weld.training.synthetic import (
     sample_scratch,
     sample_synthetic_defects,
     seam_start_triangles,
+    window_start_triangles,
 )
 
 __all__ = [
@@ -79,6 +80,7 @@ __all__ = [
     "scale_view",
     "scaled_shape",
     "seam_start_triangles",
+    "window_start_triangles",
     "synthetic_capture_count",
     "view_correspondence",
     "window_pixel_centres",

@@ -52,6 +52,7 @@ __all__ = [
     "sample_scratch",
     "sample_synthetic_defects",
     "seam_start_triangles",
+    "window_start_triangles",
 ]
 
 #: Label value of each defect class (archive-v1 masks).
@@ -75,7 +76,14 @@ class SyntheticSettings:
     along_seam_share : float
         Probability that a scratch starts heading along the nearest seam (else random).
     start_near_seam_mm : float
-        Scratches start on CAD triangles within this distance of a seam.
+        Scratches start on CAD triangles within this distance of a seam ...
+    window_start_share : float
+        ... except this share, which start anywhere on the CAD that a weld window sees
+        (:func:`window_start_triangles`; used when the caller gives that pool). Scratches
+        happen wherever a tool slips, not only beside beads: in the simulator's archives
+        about a quarter of the labelled scratches lie wholly more than 6 mm from every
+        seam (the low front face, the far top face), and a network that never saw one
+        there misses them.
     missing_length_mm : (float, float)
         Uniform range of a missing stretch.
     max_missing_fraction : float
@@ -92,6 +100,7 @@ class SyntheticSettings:
     curvature_sigma_per_mm: float = 0.03
     along_seam_share: float = 0.5
     start_near_seam_mm: float = 6.0
+    window_start_share: float = 0.3
     missing_length_mm: tuple[float, float] = (2.5, 9.0)
     max_missing_fraction: float = 0.6
     alpha_range: tuple[float, float] = (0.7, 1.0)
@@ -101,6 +110,8 @@ class SyntheticSettings:
     def __post_init__(self) -> None:
         if not 0.0 <= self.scratch_share <= 1.0:
             raise ValueError(f"scratch_share must be in [0, 1], got {self.scratch_share}")
+        if not 0.0 <= self.window_start_share <= 1.0:
+            raise ValueError(f"window_start_share must be in [0, 1], got {self.window_start_share}")
         lo, hi = self.defects_per_capture
         if not 1 <= lo <= hi:
             raise ValueError(f"defects_per_capture must be 1 <= lo <= hi, got {(lo, hi)}")
@@ -151,6 +162,48 @@ def seam_start_triangles(surface: CadSurface, near_mm: float) -> np.ndarray:
     centroids = surface.triangles.mean(axis=1)
     dist, _ = cKDTree(_seam_points(surface)).query(centroids, distance_upper_bound=near_mm)
     return np.flatnonzero(np.isfinite(dist))
+
+
+def window_start_triangles(
+    surface: CadSurface,
+    hits: Sequence[WindowHits],
+    *,
+    min_cos_incidence: float = 0.25,
+    step_px: int = 2,
+) -> np.ndarray:
+    """Triangles of the CAD that some weld window sees: the start pool of scratches away
+    from the seams.
+
+    Parameters
+    ----------
+    surface : CadSurface
+    hits : sequence of WindowHits
+        CAD hits of the windows (any processing scale).
+    min_cos_incidence : float
+        Only hits seen within ``arccos`` of this of the normal (default 75.5 deg): a
+        scratch on a surface seen edge-on has no pixels to learn from.
+    step_px : int
+        Every ``step_px``-th window row and column is used (the pool is a set of
+        triangles; neighbouring pixels hit the same ones).
+
+    Returns
+    -------
+    ndarray of shape (j,), int64
+        Sorted unique triangle indices of ``surface``; empty when no window sees the CAD.
+    """
+    if step_px < 1:
+        raise ValueError(f"step_px must be >= 1, got {step_px}")
+    pts = []
+    for h in hits:
+        p = h.points_mm[::step_px, ::step_px].reshape(-1, 3)
+        c = h.cos_incidence[::step_px, ::step_px].reshape(-1)
+        ok = np.isfinite(p).all(axis=1) & np.isfinite(c) & (c >= min_cos_incidence)
+        pts.append(p[ok])
+    pts = np.vstack(pts) if pts else np.zeros((0, 3))
+    if len(pts) == 0:
+        return np.zeros(0, dtype=np.int64)
+    _, _, tri = surface.closest_index.closest(pts)
+    return np.unique(np.asarray(tri, dtype=np.int64))
 
 
 def _seam_tangent(surface: CadSurface, point: np.ndarray) -> np.ndarray:
@@ -270,14 +323,23 @@ def sample_synthetic_defects(
     rng: np.random.Generator,
     settings: SyntheticSettings,
     triangles: np.ndarray,
+    window_triangles: np.ndarray | None = None,
 ) -> list[SyntheticDefect]:
     """The defects of one synthetic capture: ``defects_per_capture`` draws of a scratch
-    (probability ``scratch_share``) or a missing weld."""
+    (probability ``scratch_share``) or a missing weld.
+
+    A scratch starts in ``triangles`` (near a seam, :func:`seam_start_triangles`) or, with
+    probability ``settings.window_start_share`` when ``window_triangles`` is given and not
+    empty, anywhere in ``window_triangles`` (:func:`window_start_triangles`)."""
     lo, hi = settings.defects_per_capture
+    far = window_triangles is not None and len(window_triangles) > 0
     out = []
     for _ in range(int(rng.integers(lo, hi + 1))):
         if rng.random() < settings.scratch_share:
-            out.append(sample_scratch(surface, rng, settings, triangles))
+            pool = triangles
+            if far and rng.random() < settings.window_start_share:
+                pool = window_triangles
+            out.append(sample_scratch(surface, rng, settings, pool))
         else:
             out.append(sample_missing_weld(surface, rng, settings))
     return out

@@ -13,6 +13,7 @@ from inspection.weld.nn import (
     pixel_cross_entropy,
     pixel_to_grid,
     segmentation_objective,
+    soft_dice_loss,
     warp_to_view,
 )
 
@@ -189,3 +190,66 @@ def test_total_objective_is_ce_plus_lambda_kl():
     assert float(single.cv) == 0.0
     with pytest.raises(ValueError, match="together"):
         segmentation_objective(la, ta, lb, tb, grid, None)
+
+
+# --- Dice term (not in the paper) --------------------------------------------------------
+
+
+def _confident_logits(labels: torch.Tensor, margin: float = 30.0) -> torch.Tensor:
+    return torch.nn.functional.one_hot(labels, 3).permute(0, 3, 1, 2).float() * margin
+
+
+def test_soft_dice_known_answers():
+    target = torch.zeros(1, 4, 4, dtype=torch.long)
+    target[0, 1, 1:3] = 1  # 2 scratch pixels
+    target[0, 3, 0] = 2  # 1 missing-weld pixel
+    # a perfect, confident prediction: 1 - (2n + 1) / (2n + 1) = 0 for both classes
+    assert float(soft_dice_loss(_confident_logits(target), target)) == pytest.approx(0.0, abs=1e-6)
+    # predicting background everywhere: 1 - 1 / (n + 1) per class, mean of 2/3 and 1/2
+    none = _confident_logits(torch.zeros_like(target))
+    assert float(soft_dice_loss(none, target)) == pytest.approx((2 / 3 + 1 / 2) / 2, abs=1e-6)
+    # with smooth -> 0 the loss is 1 - 2|P n G| / (|P| + |G|): half the scratch found
+    half = target.clone()
+    half[0, 1, 2] = 0
+    loss = soft_dice_loss(_confident_logits(half), target, classes=(1,), smooth=1e-9)
+    assert float(loss) == pytest.approx(1 - 2 * 1 / (1 + 2), abs=1e-6)
+
+
+def test_soft_dice_skips_absent_classes_and_ignored_pixels():
+    target = torch.zeros(1, 3, 3, dtype=torch.long)
+    assert float(soft_dice_loss(torch.randn(1, 3, 3, 3), target)) == 0.0
+    target[0, 0, 0] = 1
+    logits = _confident_logits(target)
+    logits[0, 1, 2, 2] = 60.0  # a confident false scratch pixel ...
+    wrong = float(soft_dice_loss(logits, target, classes=(1,)))
+    assert wrong > 0.2
+    ignored = target.clone()
+    ignored[0, 2, 2] = 255  # ... on a pixel nobody labelled costs nothing
+    assert float(soft_dice_loss(logits, ignored, classes=(1,))) == pytest.approx(0.0, abs=1e-6)
+    with pytest.raises(TypeError, match="integer"):
+        soft_dice_loss(logits, target.float())
+
+
+def test_soft_dice_gradient_raises_missed_class():
+    target = torch.zeros(1, 5, 5, dtype=torch.long)
+    target[0, 2, :] = 1
+    logits = torch.zeros(1, 3, 5, 5, requires_grad=True)
+    soft_dice_loss(logits, target).backward()
+    # descending the loss raises the scratch logit on scratch pixels, lowers it elsewhere
+    assert bool((logits.grad[0, 1, 2] < 0).all())
+    assert bool((logits.grad[0, 1, 0] > 0).all())
+
+
+def test_objective_adds_weighted_dice_only_when_asked():
+    g = torch.Generator().manual_seed(3)
+    la, lb = torch.randn(2, 3, 6, 6, generator=g), torch.randn(2, 3, 6, 6, generator=g)
+    ta, tb = (
+        torch.randint(0, 3, (2, 6, 6), generator=g),
+        torch.randint(0, 3, (2, 6, 6), generator=g),
+    )
+    plain = segmentation_objective(la, ta, lb, tb, lambda_cv=0.0)
+    assert plain.dice is None
+    terms = segmentation_objective(la, ta, lb, tb, lambda_cv=0.0, lambda_dice=0.5)
+    dice = 0.5 * (soft_dice_loss(la, ta) + soft_dice_loss(lb, tb))
+    torch.testing.assert_close(terms.dice, dice)
+    torch.testing.assert_close(terms.total, plain.total + 0.5 * dice)

@@ -17,6 +17,7 @@ from inspection.weld.training import (
     sample_scratch,
     sample_synthetic_defects,
     seam_start_triangles,
+    window_start_triangles,
 )
 from tests.inspection.weld.training.scene import SEAM
 
@@ -125,3 +126,43 @@ def test_sample_synthetic_defects_follows_the_settings(surface):
     assert [d.class_name for d in ds] == ["missing_weld", "missing_weld"]
     with pytest.raises(ValueError, match="defects_per_capture"):
         SyntheticSettings(defects_per_capture=(0, 1))
+
+
+def test_window_start_pool_is_what_the_windows_see(surface, hits):
+    pool = window_start_triangles(surface, list(hits.values()))
+    assert pool.dtype == np.int64 and len(pool) > 0
+    assert np.all(np.diff(pool) > 0) and pool.max() < len(surface.triangles)
+    # every pooled triangle is hit by some window pixel: its centroid projects near a hit
+    seen = np.vstack([h.points_mm[np.isfinite(h.points_mm).all(-1)] for h in hits.values()])
+    centroids = surface.triangles[pool].mean(axis=1)
+    _, d, _ = surface.closest_index.closest(seen)
+    assert d.max() < 1e-6
+    near_seam = seam_start_triangles(surface, 3.0)
+    assert len(np.setdiff1d(pool, near_seam)) > 0  # it reaches beyond the seams
+    assert np.isfinite(centroids).all()
+    # an edge-on-only requirement leaves nothing; a bad step is refused
+    assert len(window_start_triangles(surface, list(hits.values()), min_cos_incidence=1.01)) == 0
+    with pytest.raises(ValueError, match="step_px"):
+        window_start_triangles(surface, list(hits.values()), step_px=0)
+
+
+def test_window_share_moves_scratch_starts_off_the_seams(surface, hits):
+    near = seam_start_triangles(surface, 3.0)
+    pool = np.setdiff1d(window_start_triangles(surface, list(hits.values())), near)
+    settings = SyntheticSettings(
+        scratch_share=1.0, defects_per_capture=(1, 1), scratch_length_mm=(1.0, 1.5)
+    )
+
+    def start_distance(share: float, seed: int) -> float:
+        s = SyntheticSettings(**{**settings.__dict__, "window_start_share": share})
+        (d,) = sample_synthetic_defects(surface, np.random.default_rng(seed), s, near, pool)
+        return float(np.min(np.linalg.norm(d.polyline_mm[0] - SEAM, axis=1)))
+
+    surf = surface.closest_index
+    reach = float(surf.radii[near].max())  # a start lies within a triangle radius of its centroid
+    near_d = [start_distance(0.0, k) for k in range(8)]
+    far_d = [start_distance(1.0, k) for k in range(8)]
+    assert max(near_d) <= 3.0 + reach + 0.25  # SEAM is sampled every 0.5 mm
+    assert np.mean(far_d) > np.mean(near_d) + 2.0
+    with pytest.raises(ValueError, match="window_start_share"):
+        SyntheticSettings(window_start_share=1.5)
