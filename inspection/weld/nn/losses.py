@@ -44,6 +44,21 @@ __all__ = [
 IGNORE_INDEX = 255
 
 
+def _check_logits_and_labels(logits: torch.Tensor, target: torch.Tensor) -> dict[str, int]:
+    """Check (B, C, H, W) logits against (B, H, W) integer labels; return the sizes."""
+    sizes = check_shape(logits, "logits", "B C H W")
+    check_same_batch(
+        {
+            "logits": sizes,
+            "target": check_shape(target, "target", "B H W", "labels are (B, H, W) class indices"),
+        },
+        "B H W",
+    )
+    if target.is_floating_point():
+        raise TypeError(f"target must be an integer class-index tensor, got dtype {target.dtype}")
+    return sizes
+
+
 def pixel_cross_entropy(
     logits: torch.Tensor,
     target: torch.Tensor,
@@ -75,16 +90,7 @@ def pixel_cross_entropy(
     -----
     Computed by :func:`torch.nn.functional.cross_entropy` (fused log-softmax, stable).
     """
-    sizes = check_shape(logits, "logits", "B C H W")
-    check_same_batch(
-        {
-            "logits": sizes,
-            "target": check_shape(target, "target", "B H W", "labels are (B, H, W) class indices"),
-        },
-        "B H W",
-    )
-    if target.is_floating_point():
-        raise TypeError(f"target must be an integer class-index tensor, got dtype {target.dtype}")
+    sizes = _check_logits_and_labels(logits, target)
     if class_weights is not None:
         check_shape(class_weights, "class_weights", str(sizes["C"]))
         class_weights = class_weights.to(logits.dtype)
@@ -124,16 +130,7 @@ def soft_dice_loss(
     Tensor of shape (), float in [0, 1)
         0 when no scored class occurs in ``target``.
     """
-    sizes = check_shape(logits, "logits", "B C H W")
-    check_same_batch(
-        {
-            "logits": sizes,
-            "target": check_shape(target, "target", "B H W", "labels are (B, H, W) class indices"),
-        },
-        "B H W",
-    )
-    if target.is_floating_point():
-        raise TypeError(f"target must be an integer class-index tensor, got dtype {target.dtype}")
+    _check_logits_and_labels(logits, target)
     if smooth <= 0:
         raise ValueError(f"smooth must be > 0, got {smooth}")
     valid = (target != ignore_index).to(logits.dtype)

@@ -18,6 +18,15 @@ from inspection.weld.nn import (
 )
 
 
+def _two_views(seed: int) -> tuple[torch.Tensor, ...]:
+    """Logits and labels of two 2 x 6 x 6 views: la, lb, ta, tb."""
+    g = torch.Generator().manual_seed(seed)
+    la, lb = torch.randn(2, 3, 6, 6, generator=g), torch.randn(2, 3, 6, 6, generator=g)
+    ta = torch.randint(0, 3, (2, 6, 6), generator=g)
+    tb = torch.randint(0, 3, (2, 6, 6), generator=g)
+    return la, lb, ta, tb
+
+
 def _probs(*shape: int, seed: int = 0, dtype=torch.float32) -> torch.Tensor:
     g = torch.Generator().manual_seed(seed)
     return torch.randn(*shape, generator=g, dtype=dtype).mul(2).softmax(dim=1)
@@ -173,12 +182,7 @@ def test_kl_bad_shapes_name_the_argument():
 
 
 def test_total_objective_is_ce_plus_lambda_kl():
-    g = torch.Generator().manual_seed(2)
-    la, lb = torch.randn(2, 3, 6, 6, generator=g), torch.randn(2, 3, 6, 6, generator=g)
-    ta, tb = (
-        torch.randint(0, 3, (2, 6, 6), generator=g),
-        torch.randint(0, 3, (2, 6, 6), generator=g),
-    )
+    la, lb, ta, tb = _two_views(seed=2)
     grid, visible = identity_grid(2, 6, 6), torch.ones(2, 6, 6)
     terms = segmentation_objective(la, ta, lb, tb, grid, visible, lambda_cv=0.7)
     ce = 0.5 * (pixel_cross_entropy(la, ta) + pixel_cross_entropy(lb, tb))
@@ -241,12 +245,7 @@ def test_soft_dice_gradient_raises_missed_class():
 
 
 def test_objective_adds_weighted_dice_only_when_asked():
-    g = torch.Generator().manual_seed(3)
-    la, lb = torch.randn(2, 3, 6, 6, generator=g), torch.randn(2, 3, 6, 6, generator=g)
-    ta, tb = (
-        torch.randint(0, 3, (2, 6, 6), generator=g),
-        torch.randint(0, 3, (2, 6, 6), generator=g),
-    )
+    la, lb, ta, tb = _two_views(seed=3)
     plain = segmentation_objective(la, ta, lb, tb, lambda_cv=0.0)
     assert plain.dice is None
     terms = segmentation_objective(la, ta, lb, tb, lambda_cv=0.0, lambda_dice=0.5)
