@@ -29,6 +29,21 @@ white F is printed on its own line after the pooled report.
 
 With ``--cache DIR`` simulated parts are stored as compressed ``.npz`` files and reused
 (simulation is the slow part: about half a minute per part at 1024x768).
+
+With ``--archives DIR[,DIR...]`` the parts are instead every deflectometry capture of those
+archive-v1 archives (``linesight simulate paint OUT --parts N --seed S``), read through the
+project's reader (:class:`inspection.io.archive.Archive`: images, phase shifts,
+``pixel_to_part_mm``, colour; the truths from ``labels.json``), inspected as ``linesight
+inspect`` does (colour, segment and pixel-size overrides) and scored as above, pooled over
+the archives; each archive's Average and white F is printed on its own line, and so are the
+re-inspected captures (``labels.json`` ``simulation.reinspection``). The archive is the
+cache; nothing is written. An archive whose ``labels.json`` records a simulation seed
+outside the tuning range 100-999 is refused; where no seed is recorded (an archive not made
+by ``linesight simulate paint``) it cannot be checked, and the caller must pass tuning
+archives only::
+
+    .venv/bin/linesight simulate paint /tmp/paint601 --parts 24 --seed 601
+    .venv/bin/python benchmarks/paint_tune.py --archives /tmp/paint601,/tmp/paint602 --verbose
 """
 
 from __future__ import annotations
@@ -48,7 +63,7 @@ from pathlib import Path
 
 import numpy as np
 
-from inspection.metrics.paint import greedy_match, match_radius_px
+from inspection.metrics.paint import greedy_match, match_radius_px, normalise_colour
 from inspection.paint import PaintConfig, inspect_segment, merge_part_defects
 
 TUNING_SEEDS = range(100, 1000)
@@ -69,6 +84,11 @@ class Part:
     affines: dict[int, np.ndarray]
     truth: dict[int, list[tuple[str, str, tuple[float, float], tuple[int, int, int, int]]]]
     # segment -> [(defect_id, type, centroid_px, bbox_px)]
+    name: str = ""  # how reports name the part: the seed, or "<archive seed>:<capture id>"
+    reinspection: bool = False  # an archive capture of a part captured before
+
+    def __post_init__(self) -> None:
+        self.name = self.name or str(self.seed)
 
 
 def simulate(seed: int, colour: str, size: tuple[int, int]) -> Part:
@@ -185,15 +205,22 @@ class PartScore:
     misses: list[str] = field(default_factory=list)
     n_part_defects: int = 0
     seconds: float = 0.0
+    name: str = ""
+    reinspection: bool = False
 
 
 def score_part(part: Part, cfg: PaintConfig) -> PartScore:
-    out = PartScore(part.seed, part.colour, part.schedule)
+    out = PartScore(
+        part.seed, part.colour, part.schedule, name=part.name, reinspection=part.reinspection
+    )
     base = cfg.for_colour(part.colour)
     detections = {}
     t0 = time.perf_counter()
     for n, imgs in sorted(part.segments.items()):
-        res = inspect_segment(imgs, part.shifts, part.axis, base.for_segment(n))
+        # as linesight inspect: colour, then segment, then pixel-size (auto binning)
+        mm_per_px = float(np.sqrt(abs(np.linalg.det(np.asarray(part.affines[n])[:, :2]))))
+        seg_cfg = base.for_segment(n).for_pixel_size(mm_per_px, imgs[0].shape[::-1])
+        res = inspect_segment(imgs, part.shifts, part.axis, seg_cfg)
         detections[n] = res.defects
         truths = part.truth.get(n, [])
         t_xy = np.array([t[2] for t in truths], float).reshape(-1, 2)
@@ -233,7 +260,7 @@ def score_part(part: Part, cfg: PaintConfig) -> PartScore:
                 if dist < 60:
                     note = f"nearest {why} at {dist:.0f} px (score {d.score:.1f}, area {d.area_px})"
             out.misses.append(
-                f"seed {part.seed} seg {n} {t[1]} at ({t[2][0]:.0f}, {t[2][1]:.0f}) "
+                f"seed {part.name} seg {n} {t[1]} at ({t[2][0]:.0f}, {t[2][1]:.0f}) "
                 f"bbox {t[3]}: {note}"
             )
     out.n_part_defects = len(merge_part_defects(detections, part.affines, cfg))
@@ -245,6 +272,102 @@ def _work(args) -> list[PartScore]:
     seed, colour, size, cache, configs = args
     part = get_part(seed, colour, size, cache)
     return [score_part(part, c) for c in configs]
+
+
+def _work_archive(args) -> list[PartScore]:
+    root, ref, seed, configs = args
+    part = load_archive_part(root, ref, seed)
+    return [score_part(part, c) for c in configs]
+
+
+# --------------------------------------------------------------------------- archives
+
+
+def _simulation_record(root: Path, ref) -> dict:
+    """``labels.json``'s ``simulation`` object (written by ``linesight simulate paint``).
+
+    The archive reader's :class:`~inspection.io.models.PaintLabels` ignores this field
+    (archive-v1 lets writers add fields), so it is read here from the same file, only to
+    learn the simulation seed and whether the capture is a re-inspection.
+    """
+    path = root / "labels" / ref.day / ref.station_id / ref.capture_id / "labels.json"
+    try:
+        sim = json.loads(path.read_text(encoding="utf-8")).get("simulation")
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return sim if isinstance(sim, dict) else {}
+
+
+def archive_jobs(roots: list[Path]) -> list[tuple[Path, object, int | None, bool]]:
+    """Every labelled deflectometry capture of the archives: ``(root, ref, seed, reinspection)``.
+
+    Exits when an archive records a simulation seed outside the tuning range (seeds >= 1000
+    belong to evaluation); warns when it records none (then it cannot be checked).
+    """
+    from inspection.io.archive import Archive
+
+    out = []
+    for root in roots:
+        archive = Archive(root)
+        n_before = len(out)
+        unchecked = 0
+        for ref in archive.capture_refs():
+            station = archive.stations.get(ref.station_id)
+            if station is None or station.kind != "deflectometry":
+                continue
+            sim = _simulation_record(archive.root, ref)
+            seed = sim.get("seed")
+            if isinstance(seed, int) and seed not in TUNING_SEEDS:  # before any truth is read
+                sys.exit(
+                    f"{root}: {ref.capture_id} was simulated with seed {seed}, outside the "
+                    "tuning range 100-999 (seeds >= 1000 are reserved for evaluation)"
+                )
+            if archive.labels(ref) is None:
+                continue
+            if not isinstance(seed, int):
+                unchecked += 1
+                seed = None
+            out.append((archive.root, ref, seed, bool(sim.get("reinspection", False))))
+        if len(out) == n_before:
+            sys.exit(f"{root}: no labelled deflectometry capture")
+        if unchecked:
+            print(
+                f"warning: {root}: {unchecked} captures record no simulation seed; pass only "
+                "archives of tuning seeds (100-999)",
+                file=sys.stderr,
+            )
+    return out
+
+
+def load_archive_part(root: Path, ref, seed: int | None) -> Part:
+    """One archive capture as a :class:`Part`, read with :class:`inspection.io.archive.Archive`."""
+    from inspection.io.archive import Archive
+
+    archive = Archive(root)
+    capture = archive.open_capture(ref)
+    labels = archive.labels(ref)
+    meta = capture.meta
+    truth: dict[int, list] = defaultdict(list)
+    for d in labels.defects:
+        for s in d.seen_in:
+            truth[s.segment].append(
+                (d.defect_id, d.type or "", tuple(s.centroid_px), tuple(s.bbox_px))
+            )
+    sim = _simulation_record(archive.root, ref)
+    return Part(
+        seed=seed if seed is not None else -1,
+        colour=normalise_colour(meta.part.colour),
+        shifts=tuple(meta.pattern.phase_shifts_rad),
+        axis=meta.pattern.axis,
+        schedule=str(sim.get("schedule", "")),
+        segments={seg.segment: capture.segment_images(seg.segment) for seg in meta.segments},
+        affines={
+            seg.segment: np.asarray(seg.pixel_to_part_mm, dtype=np.float64) for seg in meta.segments
+        },
+        truth=dict(truth),
+        name=f"{seed if seed is not None else root.name}:{ref.capture_id}",
+        reinspection=bool(sim.get("reinspection", False)),
+    )
 
 
 # --------------------------------------------------------------------------- report
@@ -305,13 +428,14 @@ def report(scores: list[PartScore], label: str, verbose: bool) -> tuple[float, .
         "\nrecall by type: " + ", ".join(f"{t} {sum(v)}/{len(v)}" for t, v in sorted(types.items()))
     )
     fps = sorted(
-        (sc, a, f"{s.seed}/{n}@{xy[0]},{xy[1]}") for s in scores for n, sc, a, xy in s.fp_scores
+        (sc, a, f"{s.name}/{n}@{xy[0]},{xy[1]}") for s in scores for n, sc, a, xy in s.fp_scores
     )
     tps = sorted(x for s in scores for x in s.tp_scores)
     if fps:
+        shown = fps if verbose else fps[-12:]
         print(
-            "FP (score, area, seed/segment@x,y), highest 12: "
-            + ", ".join(f"({sc:.1f}, {a}, {n})" for sc, a, n in fps[-12:])
+            f"FP (score, area, seed/segment@x,y), {'all' if verbose else 'highest 12'}: "
+            + ", ".join(f"({sc:.1f}, {a}, {n})" for sc, a, n in shown)
         )
     if tps:
         sc = np.array([t[0] for t in tps])
@@ -419,6 +543,12 @@ def main() -> None:
         default=None,
         help="pool several sets: SEED0:PARTS,SEED0:PARTS,... (replaces --seed0/--parts)",
     )
+    ap.add_argument(
+        "--archives",
+        default=None,
+        help="score every paint capture of these archive-v1 archives (DIR,DIR,...; tuning "
+        "seeds only) instead of simulating parts (replaces --seed0/--parts/--blocks)",
+    )
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--colours", default=",".join(COLOURS), help="comma list, cycled over parts")
     ap.add_argument("--verbose", action="store_true", help="print the per-segment table")
@@ -446,30 +576,55 @@ def main() -> None:
             k, v = item.split("=", 1)
             d[k.strip()] = _value(v)
         configs.append((text, PaintConfig.from_dict(d)))
-    colours = [c.strip() for c in args.colours.split(",")]
-    jobs = [
-        (seed0 + i, colours[i % len(colours)], size, args.cache, [c for _, c in configs])
-        for seed0, n in blocks
-        for i in range(n)
-    ]
-    block_of = [seed0 for seed0, n in blocks for _ in range(n)]
+    cfgs = [c for _, c in configs]
+    if args.archives:
+        captures = archive_jobs([Path(v) for v in args.archives.split(",") if v])
+        jobs = [(root, ref, seed, cfgs) for root, ref, seed, _ in captures]
+        work = _work_archive
+        groups: list[tuple[str, list[int]]] = []
+        for root in dict.fromkeys(root for root, _, _, _ in captures):
+            idx = [i for i, c in enumerate(captures) if c[0] == root]
+            seeds = sorted({captures[i][2] for i in idx if captures[i][2] is not None})
+            tag = f"seed {','.join(map(str, seeds))}" if seeds else "seed not recorded"
+            groups.append((f"archive {root.name} ({tag}, {len(idx)} captures)", idx))
+        again = [i for i, c in enumerate(captures) if c[3]]
+        if again:
+            groups.append((f"re-inspections ({len(again)} captures)", again))
+    else:
+        colours = [c.strip() for c in args.colours.split(",")]
+        jobs = [
+            (seed0 + i, colours[i % len(colours)], size, args.cache, cfgs)
+            for seed0, n in blocks
+            for i in range(n)
+        ]
+        work = _work
+        groups = []
+        if len(blocks) > 1:
+            start = 0
+            for seed0, n in blocks:
+                groups.append(
+                    (f"set {seed0}-{seed0 + n - 1} ({n} parts)", list(range(start, start + n)))
+                )
+                start += n
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
-            results = list(ex.map(_work, jobs))
+            results = list(ex.map(work, jobs))
     else:
-        results = [_work(j) for j in jobs]
+        results = [work(j) for j in jobs]
     summary = []
     for k, (label, _) in enumerate(configs):
         summary.append((label, report([r[k] for r in results], label, args.verbose)))
-        if len(blocks) > 1:
-            for seed0, n in blocks:
-                r, p, f, wf = block_summary(
-                    [res[k] for res, b in zip(results, block_of, strict=True) if b == seed0]
-                )
-                print(
-                    f"  set {seed0}-{seed0 + n - 1} ({n} parts): Average F {_fmt(f)} "
-                    f"(R {_fmt(r)}, P {_fmt(p)}); white F {_fmt(wf)}"
-                )
+        for name, idx in groups:
+            part_scores = [results[i][k] for i in idx]
+            r, p, f, wf = block_summary(part_scores)
+            c = Counts()
+            for ps in part_scores:
+                for v in ps.per_segment.values():
+                    c.add(v)
+            print(
+                f"  {name}: Average F {_fmt(f)} (R {_fmt(r)}, P {_fmt(p)}); white F {_fmt(wf)}; "
+                f"TP {c.tp} FP {c.fp} FN {c.fn}"
+            )
     if len(configs) > 1:
         print(
             "\nsweep: "

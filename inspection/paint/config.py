@@ -86,10 +86,15 @@ class PaintConfig:
         Erosion radius (px) removing the uneven rim of the fringe region.
     min_fringe_area_fraction : float, default 0.01
         Fringe-region blobs smaller than this fraction of the image are dropped.
-    min_fringe_period_px : float, default 3.0
+    min_fringe_period_px : float, default 4.0
         Where the local fringe period (from the smooth phase derivative) is shorter, the
         fringes are too dense to measure (2 px is the sampling limit) and the area is not
-        searched. A limit of the pixel grid, so :meth:`scaled` leaves it alone.
+        searched. A limit of the pixel grid, so :meth:`scaled` leaves it alone. Below 4 px
+        the phase noise of bright or low-contrast paint flips single wrapped differences
+        by 2 pi (one step is within ``pi - 2 pi / P`` of the wrap), which scores as
+        point-like departures of 10-60 sigmas: on three tuning archives (seeds 601-603)
+        4 px (was 3) removed 7 of 18 false defects and lost 3 of 234 true ones
+        (docs/paint.md, fifth round).
 
     Defect pool (paper section 3.3)
 
@@ -151,9 +156,16 @@ class PaintConfig:
     shape_veto : bool, default True
         A member whose centroid lies inside a member that the size filter removed as too
         large (at another pyramid level), whose score there is at least the member's peak,
-        and which spans at least a fifth of that member's extent, is the core of that shape
-        residual seen through a narrower background, and is removed too (reported as
-        ``"size"``).
+        and which spans at least ``shape_veto_share`` of that member's extent, is the core
+        of that shape residual seen through a narrower background, and is removed too
+        (reported as ``"size"``).
+    shape_veto_share : float, default 0.05
+        The least share of the too-large member's extent (bounding-box diagonals) that a
+        member must span to be vetoed as its core. Was 0.2 (the residual cores of the
+        tuning parts of seeds 100-311 spanned 30-37 %); the cores left on the feature
+        bosses and lips of segments 17, 18 and 24 of the tuning archives (seeds 601-603)
+        span 5-20 %, and no true defect of those archives lies in such a core (0.05
+        removed 4 of their 18 false defects and no true one; docs/paint.md, fifth round).
 
     Surface-curvature filter (Canny + Hough on the fringe lines)
 
@@ -241,7 +253,7 @@ class PaintConfig:
     fringe_smooth_px: float = 6.0
     fringe_erode_px: float = 6.0
     min_fringe_area_fraction: float = 0.01
-    min_fringe_period_px: float = 3.0
+    min_fringe_period_px: float = 4.0
     background_sigma_px: float = 32.0
     min_background_sigma_px: float = 8.0
     detection_levels: tuple[int, ...] = (0, 1, 2)
@@ -256,6 +268,7 @@ class PaintConfig:
     max_area_px: int = 400
     max_extent_px: float = 60.0
     shape_veto: bool = True
+    shape_veto_share: float = 0.05
     curvature_filter: bool = True
     curvature_step_px: int = 4
     hough_threshold: int = 10
@@ -317,6 +330,7 @@ class PaintConfig:
             "edge_max_fraction",
             "footprint_fraction",
             "washout_ratio",
+            "shape_veto_share",
         ):
             need(0.0 <= getattr(self, name) <= 1.0, name, "must lie in [0, 1]")
         for name in (

@@ -154,10 +154,6 @@ class SegmentResult:
 _MIN_LINE_PERIOD_PX = 6.0
 # Surroundings (px around the fused region) of the modulation-drop (washout) test.
 _MODULATION_RING_PX = 6
-# A member that spans at least this share of a too-large member's extent (and is no
-# stronger than it at its place) is the core of that shape residual
-# (see _inside_shape_residual).
-_SHAPE_SHARE = 0.2
 
 
 @dataclass
@@ -776,7 +772,7 @@ def _stage_candidates(wk: SegmentWork) -> None:
         kept = _one_per_defect([f for f in found if f.verdict is None])
         if cfg.shape_veto and shapes:
             for f in kept:
-                if _inside_shape_residual(f.cand, shapes):
+                if _inside_shape_residual(f.cand, shapes, cfg.shape_veto_share):
                     f.verdict = "size"  # reported with the filtered members below
             kept = [f for f in kept if f.verdict is None]
         for f in kept:
@@ -795,7 +791,7 @@ def _stage_candidates(wk: SegmentWork) -> None:
 
 
 def _inside_shape_residual(
-    cand: Candidate, shapes: list[tuple[Candidate, int, np.ndarray]]
+    cand: Candidate, shapes: list[tuple[Candidate, int, np.ndarray]], share: float
 ) -> bool:
     """Is a member only a piece of a pool member that the size filter removed?
 
@@ -804,12 +800,12 @@ def _inside_shape_residual(
     compact member at a fine level inside a large one at a coarser level. When the
     member's centroid lies in the fused region of such a too-large member, that member's
     own score there is at least the member's peak, and the member spans at least
-    ``_SHAPE_SHARE`` of its extent (bounding-box diagonals), the member is the core of
-    that residual seen through a narrower background, not a defect. A defect that stands
-    out of a residual (its peak above the residual's score at its place) survives, and so
-    does a small defect on a long feature-line band or beside a thin line the size filter
-    removed for its length (on the tuning parts the residual cores spanned 30-37 % of the
-    too-large member's extent, true defects inside such members a few per cent).
+    ``share`` (``shape_veto_share``) of its extent (bounding-box diagonals), the member is
+    the core of that residual seen through a narrower background, not a defect. A defect
+    that stands out of a residual (its peak above the residual's score at its place)
+    survives, and so does a tiny one on a long feature-line band (on the tuning parts of
+    seeds 100-311 the residual cores spanned 30-37 % of the too-large member's extent, on
+    the feature bosses and lips of the tuning archives 601-603 5-20 %; docs/paint.md).
 
     Parameters
     ----------
@@ -819,6 +815,8 @@ def _inside_shape_residual(
         Members removed by the size filter, each on its own level grid (ROI frame), with
         the block size ``f`` of that grid (px) and the level's score map (sigmas, float32,
         ROI frame of that grid).
+    share : float
+        ``shape_veto_share``: the least share of the too-large member's extent.
     """
     cx, cy = cand.centroid_px
     for big, f, score in shapes:
@@ -829,7 +827,7 @@ def _inside_shape_residual(
         if (
             big.region[gy - rows.start, gx - cols.start]
             and score[gy, gx] >= cand.peak
-            and _extent_px(cand.bbox_px, 1) >= _SHAPE_SHARE * _extent_px(big.bbox_px, f)
+            and _extent_px(cand.bbox_px, 1) >= share * _extent_px(big.bbox_px, f)
         ):
             return True
     return False

@@ -13,6 +13,8 @@ from inspection.paint.attributes import fused_candidates
 from inspection.paint.filters import modulation_drop
 from inspection.paint.segment import _inside_shape_residual, _judge, _too_large
 
+SHARE = PaintConfig().shape_veto_share
+
 
 def _members(score: np.ndarray, threshold: float = 7.0):
     return fused_candidates(
@@ -39,21 +41,29 @@ def test_member_inside_a_stronger_too_large_member_is_its_residual():
     score = _band(peak=30.0, cols=slice(2, 24))
     (band,) = _members(score)
     (spot,) = _members(_spot(yx=(40, 40), peak=12.0, r=4))  # 9 x 9 px: 28 % of the extent
-    assert _inside_shape_residual(spot, [(band, 2, score)])
+    assert _inside_shape_residual(spot, [(band, 2, score)], SHARE)
 
 
 def test_a_small_defect_riding_on_a_long_band_survives():
     score = _band(peak=30.0)
     (band,) = _members(score)
+    (spot,) = _members(_spot(yx=(40, 40), peak=12.0, r=0))  # 2 % of the 72 px band
+    assert not _inside_shape_residual(spot, [(band, 2, score)], SHARE)
+
+
+@pytest.mark.parametrize("share, vetoed", [(0.2, False), (0.05, True)])
+def test_the_share_decides_how_small_a_core_may_be(share, vetoed):
+    score = _band(peak=30.0)
+    (band,) = _members(score)
     (spot,) = _members(_spot(yx=(40, 40), peak=12.0, r=2))  # 10 % of the 72 px band
-    assert not _inside_shape_residual(spot, [(band, 2, score)])
+    assert _inside_shape_residual(spot, [(band, 2, score)], share) is vetoed
 
 
 def test_a_defect_stronger_than_the_band_survives():
     score = _band(peak=30.0, cols=slice(2, 24))
     (band,) = _members(score)
     (spot,) = _members(_spot(yx=(40, 40), peak=45.0, r=4))
-    assert not _inside_shape_residual(spot, [(band, 2, score)])
+    assert not _inside_shape_residual(spot, [(band, 2, score)], SHARE)
 
 
 def test_the_band_score_at_the_member_decides_not_the_band_peak():
@@ -62,7 +72,7 @@ def test_the_band_score_at_the_member_decides_not_the_band_peak():
     (band,) = _members(score)
     (spot,) = _members(_spot(yx=(40, 40), peak=12.0, r=4))
     assert band.peak == pytest.approx(30.0)
-    assert not _inside_shape_residual(spot, [(band, 2, score)])
+    assert not _inside_shape_residual(spot, [(band, 2, score)], SHARE)
 
 
 def test_a_member_beside_the_band_is_not_vetoed():
@@ -70,8 +80,8 @@ def test_a_member_beside_the_band_is_not_vetoed():
     (band,) = _members(score)
     # 20 px (10 blocks) below the band: outside its fused region (fuse radius 1 block)
     (spot,) = _members(_spot(yx=(62, 40), peak=12.0, r=4))
-    assert not _inside_shape_residual(spot, [(band, 2, score)])
-    assert not _inside_shape_residual(spot, [])
+    assert not _inside_shape_residual(spot, [(band, 2, score)], SHARE)
+    assert not _inside_shape_residual(spot, [], SHARE)
 
 
 def test_only_too_large_members_count_as_the_part_shape():

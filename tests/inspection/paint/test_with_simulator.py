@@ -6,6 +6,8 @@ integration, orange peel, vibration and noise as the simulator renders them.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -48,7 +50,11 @@ def test_clean_simulated_segments_give_no_detections(kw):
 
 def test_filters_remove_the_false_defects_of_a_tight_feature_line():
     images, _ = _segment(100, curvature=0.05)  # a 20 mm radius feature line
-    assert len(inspect_segment(images, SEVEN, "x", ALL_FILTERS_OFF).defects) >= 1
-    result = inspect_segment(images, SEVEN, "x")
+    # search its dense fringes too (periods of 3-4 px; the default leaves them out)
+    dense = {"min_fringe_period_px": 3.0}
+    unfiltered = dataclasses.replace(ALL_FILTERS_OFF, **dense)
+    assert len(inspect_segment(images, SEVEN, "x", unfiltered).defects) >= 1
+    result = inspect_segment(images, SEVEN, "x", PaintConfig(**dense))
     assert result.defects == []
     assert result.rejected
+    assert inspect_segment(images, SEVEN, "x").defects == []
