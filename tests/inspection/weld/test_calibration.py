@@ -336,8 +336,11 @@ def test_covariance_diagonal_equals_opencv_std_deviations():
         [obj] * 5, imgs, K, dist.ravel()[:5], [r.ravel() for r in rvs], [t.ravel() for t in tvs]
     )
     sd = np.sqrt(np.diag(cov))
-    np.testing.assert_allclose(sd[:9], sd_int.ravel()[:9], rtol=1e-5)
-    np.testing.assert_allclose(sd[9:], sd_ext.ravel(), rtol=1e-5)
+    # 1e-4: the k3 / cy block is ill-conditioned (sigma(k3) ~ 46), and OpenCV's threaded
+    # Jacobian sums differ from ours in the last digits: a CI run on a loaded 2-core
+    # machine measured 1.1e-5 on cy and k3, all other entries within 1e-6.
+    np.testing.assert_allclose(sd[:9], sd_int.ravel()[:9], rtol=1e-4)
+    np.testing.assert_allclose(sd[9:], sd_ext.ravel(), rtol=1e-4)
     assert dof == 2 * 5 * GRID.size - (9 + 30) and sse > 0
 
 
