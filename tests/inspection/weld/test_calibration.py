@@ -336,9 +336,11 @@ def test_covariance_diagonal_equals_opencv_std_deviations():
         [obj] * 5, imgs, K, dist.ravel()[:5], [r.ravel() for r in rvs], [t.ravel() for t in tvs]
     )
     sd = np.sqrt(np.diag(cov))
-    # 1e-4: the k3 / cy block is ill-conditioned (sigma(k3) ~ 46), and OpenCV's threaded
-    # Jacobian sums differ from ours in the last digits: a CI run on a loaded 2-core
-    # machine measured 1.1e-5 on cy and k3, all other entries within 1e-6.
+    # 1e-4: the cy / k3 block is ill-conditioned (sigma(k3) ~ 46), so the two
+    # computations (ours: Jacobian by hand, inverse in float64; OpenCV's own) agree there
+    # only to about five digits. A fresh install (OpenCV 5.1.0, numpy 2.4.6) measured
+    # 1.13e-5 on cy and k3, the same with 1, 2 or 4 OpenCV threads; every other entry
+    # agrees within 1e-6, and 1e-4 still fails for any real error in the Jacobian.
     np.testing.assert_allclose(sd[:9], sd_int.ravel()[:9], rtol=1e-4)
     np.testing.assert_allclose(sd[9:], sd_ext.ravel(), rtol=1e-4)
     assert dof == 2 * 5 * GRID.size - (9 + 30) and sse > 0
