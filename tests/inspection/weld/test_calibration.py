@@ -340,7 +340,7 @@ def test_covariance_diagonal_equals_opencv_std_deviations():
     # computations (ours: Jacobian by hand, inverse in float64; OpenCV's own) agree there
     # only to about five digits. A fresh install (OpenCV 5.1.0, numpy 2.4.6) measured
     # 1.13e-5 on cy and k3, the same with 1, 2 or 4 OpenCV threads; every other entry
-    # agrees within 1e-6, and 1e-4 still fails for any real error in the Jacobian.
+    # agrees within 1e-6.
     np.testing.assert_allclose(sd[:9], sd_int.ravel()[:9], rtol=1e-4)
     np.testing.assert_allclose(sd[9:], sd_ext.ravel(), rtol=1e-4)
     assert dof == 2 * 5 * GRID.size - (9 + 30) and sse > 0
