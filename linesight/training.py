@@ -524,7 +524,11 @@ def _prepare_hosts(ts: TrainingSet, config: TrainingConfig, progress: Progress) 
             starts[geom.key] = seam_start_triangles(
                 geom.surface, config.synthetic_settings.start_near_seam_mm
             )
-            far_starts[geom.key] = window_start_triangles(geom.surface, list(geom.hits.values()))
+            far_starts[geom.key] = window_start_triangles(
+                geom.surface,
+                list(geom.hits.values()),
+                min_cos_incidence=config.synthetic_settings.window_min_cos_incidence,
+            )
         windows = _read_views(archive, cap, geom, {})
         if windows is None:
             continue

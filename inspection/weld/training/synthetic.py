@@ -84,6 +84,13 @@ class SyntheticSettings:
         about a quarter of the labelled scratches lie wholly more than 6 mm from every
         seam (the low front face, the far top face), and a network that never saw one
         there misses them.
+    window_min_cos_incidence : float
+        The far start pool keeps the surface a window sees within ``arccos`` of this of
+        its normal (default 0.15: 81.4 deg). The top camera sees the low front face of the
+        module at 78-80 deg (cos 0.18-0.22) and the edge camera's window does not reach
+        it, yet scratches there are plain dashed glints in the top view; the earlier
+        bound (0.25, 75.5 deg) left that face out of the pool, and the network missed the
+        labelled scratches there (peak probability 0.02-0.05).
     missing_length_mm : (float, float)
         Uniform range of a missing stretch.
     max_missing_fraction : float
@@ -101,6 +108,7 @@ class SyntheticSettings:
     along_seam_share: float = 0.5
     start_near_seam_mm: float = 6.0
     window_start_share: float = 0.3
+    window_min_cos_incidence: float = 0.15
     missing_length_mm: tuple[float, float] = (2.5, 9.0)
     max_missing_fraction: float = 0.6
     alpha_range: tuple[float, float] = (0.7, 1.0)
@@ -112,6 +120,10 @@ class SyntheticSettings:
             raise ValueError(f"scratch_share must be in [0, 1], got {self.scratch_share}")
         if not 0.0 <= self.window_start_share <= 1.0:
             raise ValueError(f"window_start_share must be in [0, 1], got {self.window_start_share}")
+        if not 0.0 < self.window_min_cos_incidence <= 1.0:
+            raise ValueError(
+                f"window_min_cos_incidence must be in (0, 1], got {self.window_min_cos_incidence}"
+            )
         lo, hi = self.defects_per_capture
         if not 1 <= lo <= hi:
             raise ValueError(f"defects_per_capture must be 1 <= lo <= hi, got {(lo, hi)}")
@@ -168,7 +180,7 @@ def window_start_triangles(
     surface: CadSurface,
     hits: Sequence[WindowHits],
     *,
-    min_cos_incidence: float = 0.25,
+    min_cos_incidence: float = 0.15,
     step_px: int = 2,
 ) -> np.ndarray:
     """Triangles of the CAD that some weld window sees: the start pool of scratches away
@@ -180,8 +192,9 @@ def window_start_triangles(
     hits : sequence of WindowHits
         CAD hits of the windows (any processing scale).
     min_cos_incidence : float
-        Only hits seen within ``arccos`` of this of the normal (default 75.5 deg): a
-        scratch on a surface seen edge-on has no pixels to learn from.
+        Only hits seen within ``arccos`` of this of the normal (default 81.4 deg, as
+        :attr:`SyntheticSettings.window_min_cos_incidence`): a scratch on a surface seen
+        edge-on has no pixels to learn from.
     step_px : int
         Every ``step_px``-th window row and column is used (the pool is a set of
         triangles; neighbouring pixels hit the same ones).
