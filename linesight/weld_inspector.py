@@ -28,12 +28,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from inspection.decisions import Seam, decide_weld
+from inspection.io.archive import CaptureInputError
 from inspection.records import WeldRecord, assign_record_ids
 from inspection.weld.camera import Camera
 from inspection.weld.lifting import (
@@ -41,7 +42,11 @@ from inspection.weld.lifting import (
     CalibrationSigma,
     LiftedDefect,
     LiftingSettings,
+    StationOffset,
     ViewInput,
+    align_images,
+    corrected_calibration,
+    estimate_station_offsets,
     lift_defects,
 )
 from linesight import weld_model
@@ -58,6 +63,7 @@ __all__ = [
     "Segmentation",
     "cad_surface",
     "get_segmenter",
+    "station_offsets",
     "inspect_weld_capture",
     "model_masks",
     "oracle_masks",
@@ -111,6 +117,85 @@ def cad_surface(capture: Any) -> CadSurface:
         _ = surf.intersector  # build the Embree scene now, once
         _SURFACES[key] = surf
     return surf
+
+
+_STATIONS: dict[tuple, dict[str, StationOffset]] = {}
+_MAX_STATIONS = 16
+
+
+def station_offsets(
+    capture: Any, archive: Any, settings: LiftingSettings
+) -> dict[str, StationOffset]:
+    """The station-level extrinsics check for the capture's station, calibration and CAD.
+
+    Reads the first ``settings.station_check_captures`` complete dual-view captures of the
+    archive with the same station, calibration id and CAD id (days in order, then by
+    capture time; the capture itself may be one of them), registers the CAD to each of
+    their views with the file's calibration (:func:`inspection.weld.lifting.align_images`),
+    and returns each camera's mean pose (:func:`inspection.weld.lifting.estimate_station_offsets`;
+    at least half of the captures must align a camera). Empty when the check is off, the
+    archive holds fewer such captures, or too few align: the file's calibration is then
+    used unchanged. The sample is fixed once the archive holds that many captures, so the
+    records of a capture do not depend on which days a run selects. A capture that cannot
+    be read is skipped here (it is reported when it is inspected). Computed once per
+    process and kept.
+    """
+    n = int(settings.station_check_captures)
+    if n <= 0 or settings.method != "hybrid" or not settings.align_cad:
+        return {}
+    meta = capture.meta
+    key = (
+        str(archive.root),
+        meta.station_id,
+        meta.calibration_id,
+        capture.cad.cad_id,
+        n,
+        repr(settings.alignment),
+    )
+    if key in _STATIONS:
+        return _STATIONS[key]
+    chosen: list[tuple[str, str, Any]] = []
+    for day in archive.days():
+        for ref in archive.capture_refs(days=[day], stations=[meta.station_id]):
+            try:
+                other = archive.open_capture(ref, check_images=False)
+            except CaptureInputError:
+                continue
+            m = other.meta
+            if (
+                other.kind == capture.kind
+                and m.calibration_id == meta.calibration_id
+                and other.cad.cad_id == capture.cad.cad_id
+            ):
+                chosen.append((str(m.captured_at), m.capture_id, other))
+        if len(chosen) >= n:
+            break
+    offsets: dict[str, StationOffset] = {}
+    if len(chosen) >= n:
+        chosen.sort(key=lambda c: (c[0], c[1]))
+        surface = cad_surface(capture)
+        calibration = capture.calibration
+        cameras = {
+            name: Camera.from_calibration(name, calibration.cameras[name])
+            for name in capture.cameras
+        }
+        sigma = CalibrationSigma.from_calibration(calibration)
+        poses: dict[str, list] = {name: [] for name in cameras}
+        for _, _, other in chosen[:n]:
+            try:
+                images = {name: other.view_image(name) for name in cameras}
+            except CaptureInputError:
+                continue
+            for name, result in align_images(
+                images, cameras, surface, sigma, settings.alignment
+            ).items():
+                if result.pose is not None:
+                    poses[name].append(result.pose)
+        offsets = estimate_station_offsets(poses, min_captures=max(2, n // 2))
+    if len(_STATIONS) >= _MAX_STATIONS:
+        _STATIONS.pop(next(iter(_STATIONS)))
+    _STATIONS[key] = offsets
+    return offsets
 
 
 # --------------------------------------------------------------------------- segmenters
@@ -259,6 +344,10 @@ def inspect_weld_capture(capture: Any, archive: Any, ctx: InspectionContext) -> 
         except ValueError as exc:
             raise UnsupportedCapture(f"weld settings: {exc}") from None
     sigma = CalibrationSigma.from_calibration(calibration)
+    offsets = station_offsets(capture, archive, settings) if align else {}
+    if offsets:
+        cams, sigma = corrected_calibration({n: v.camera for n, v in views.items()}, sigma, offsets)
+        views = {n: replace(v, camera=cams[n]) for n, v in views.items()}
     defects = lift_defects(views, surface, sigma, settings, single_view=single_view)
 
     model_version = ctx.settings.weld_model_version(segmentation.model_tag)

@@ -16,7 +16,7 @@ from linesight.inspectors import InspectionContext, UnsupportedCapture
 from linesight.runner import inspect_archive
 from linesight.settings import InspectionSettings
 from linesight.simulation.weld import simulate_weld_archive
-from linesight.weld_inspector import cad_surface, inspect_weld_capture
+from linesight.weld_inspector import cad_surface, inspect_weld_capture, station_offsets
 from linesight.weld_model import load_weld_model
 
 ORACLE = InspectionContext(segmentation="oracle")
@@ -250,3 +250,29 @@ def test_empty_masks_give_an_ok_decision(weld_archive, tmp_path):
         write_png(folder / f"{cam}_mask.png", np.zeros((24, 32), np.uint8))
     out = inspect_weld_capture(cap, a, ORACLE)
     assert out.records == [] and out.decision["decision"] == "OK" and out.decision["n_defects"] == 0
+
+
+def test_station_check_corrects_the_calibration_once_enough_captures_exist(archive, tmp_path):
+    from inspection.weld.lifting import LiftingSettings
+
+    arch = Archive(archive)
+    ref = next(iter(arch.capture_refs()))
+    capture = arch.open_capture(ref)
+    # the archive holds 4 captures of one station, calibration and CAD
+    assert station_offsets(capture, arch, LiftingSettings(station_check_captures=5)) == {}
+    assert station_offsets(capture, arch, LiftingSettings(station_check_captures=0)) == {}
+    offs = station_offsets(capture, arch, LiftingSettings(station_check_captures=4))
+    assert set(offs) == set(capture.cameras)
+    for off in offs.values():
+        assert off.n_captures + off.n_rejected == 4
+        assert np.isfinite(off.covariance).all() and np.isfinite(off.twist).all()
+    # the records move with the correction; the default (30) leaves this archive as it is
+    settings = InspectionSettings(weld={"lifting_params": {"station_check_captures": 4}})
+    out = tmp_path / "checked"
+    inspect_archive(archive, out, ctx=InspectionContext(settings, segmentation="oracle"), jobs=1)
+    plain = tmp_path / "plain"
+    inspect_archive(archive, plain, ctx=ORACLE, jobs=1)
+    a, b = _jsonl(out / "records.jsonl"), _jsonl(plain / "records.jsonl")
+    assert len(a) > 0 and len(b) > 0
+    assert [r["polyline_mm"] for r in a] != [r["polyline_mm"] for r in b]
+    assert {r["model_version"] for r in a}.isdisjoint({r["model_version"] for r in b})

@@ -5,7 +5,8 @@ Stages, one module each: :mod:`.skeleton` (mask clean-up, centreline chains),
 mesh), :mod:`.projection` (Eq. 1 with Jacobians), :mod:`.correspondence` (cross-view
 partners through the CAD), :mod:`.triangulation` (Eq. 5), :mod:`.uncertainty` (Eq. 6 and
 curve bounds), :mod:`.edges` and :mod:`.alignment` (the CAD registered to each view's
-image), :mod:`.anchoring` (re-anchoring single-view points), :mod:`.fusion`
+image), :mod:`.station` (each camera's calibration error from many captures),
+:mod:`.anchoring` (re-anchoring single-view points), :mod:`.fusion`
 (one polyline per defect), :mod:`.baseline` (the paper's per-view baseline) and
 :mod:`.pipeline` (:func:`lift_defects`). Everything is pure: arrays and cameras in,
 arrays and dataclasses out.
@@ -19,6 +20,7 @@ from inspection.weld.lifting.pipeline import (
     RayCastLifter,
     SingleViewLifter,
     ViewInput,
+    align_images,
     aligned_views,
     extract_chains,
     lift_defects,
@@ -31,6 +33,11 @@ from inspection.weld.lifting.skeleton import (
     SkeletonSettings,
     clean_mask,
     mask_chains,
+)
+from inspection.weld.lifting.station import (
+    StationOffset,
+    corrected_calibration,
+    estimate_station_offsets,
 )
 from inspection.weld.lifting.triangulation import triangulate_points, triangulation_angle
 from inspection.weld.lifting.uncertainty import CalibrationSigma, CameraSigma
@@ -51,11 +58,15 @@ __all__ = [
     "Roi",
     "SingleViewLifter",
     "SkeletonSettings",
+    "StationOffset",
     "ViewAlignment",
     "ViewInput",
+    "align_images",
     "aligned_views",
     "cast_rays",
     "clean_mask",
+    "corrected_calibration",
+    "estimate_station_offsets",
     "extract_chains",
     "lift_defects",
     "mask_chains",

@@ -54,6 +54,7 @@ __all__ = [
     "aligned_ray_cast_covariance",
     "pose_prior",
     "posed_hits",
+    "rvec_module_twist_matrix",
 ]
 
 
@@ -387,6 +388,18 @@ class ViewAlignment:
     reason: str = ""
 
 
+def rvec_module_twist_matrix(camera: Camera) -> np.ndarray:
+    """How an error of the camera's Rodrigues vector turns the module (3, 3).
+
+    With ``t`` held, an error ``delta`` of ``rvec`` turns the camera frame about its
+    origin, which the camera sees as the module turned about the module frame's origin
+    by ``omega = W delta``: ``omega = R^T a``, ``a = vee(dR/dr_k R^T) delta``.
+    """
+    _, dR = cv2.Rodrigues(rvec_from_rotation(camera.R))
+    R = camera.R
+    return R.T @ np.column_stack([_unskew(dR[k].reshape(3, 3) @ R.T) for k in range(3)])
+
+
 def pose_prior(
     cameras: Mapping[str, Camera],
     center_mm: Any,
@@ -430,10 +443,7 @@ def pose_prior(
             P[6 * i : 6 * i + 6, 6 * j : 6 * j + 6] = P_fix
     for i, name in enumerate(names):
         cs = sigma.camera(name)
-        cam = cameras[name]
-        # Module-frame twist of the error: omega = R^T a, a = vee(dR/dr R^T) delta; tau = R^T dt.
-        _, dR = cv2.Rodrigues(rvec_from_rotation(cam.R))
-        W = cam.R.T @ np.column_stack([_unskew(dR[k].reshape(3, 3) @ cam.R.T) for k in range(3)])
+        W = rvec_module_twist_matrix(cameras[name])
         E = np.zeros((6, 6))
         E[:3, :3] = cs.rvec**2 * W @ W.T
         E[3:, 3:] = cs.t_mm**2 * np.eye(3)

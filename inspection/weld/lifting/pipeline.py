@@ -257,6 +257,13 @@ class LiftingSettings:
     aligned_residual_sigma_mm : float
         Deviation of the real surface from the aligned CAD that the pose model leaves out
         (part shape, edge localisation bias), 1-sigma along the normal.
+    station_check_captures : int
+        Hybrid with ``align_cad``: the station-level extrinsics check
+        (:mod:`.station`) takes each camera's mean aligned pose over the first this many
+        complete captures of the same station, calibration and CAD (by capture time) and
+        corrects the calibration with it; with fewer such captures in the archive, or 0,
+        the file's calibration is used as it is. Done by the caller that reads the
+        archive (``linesight.weld_inspector.station_offsets``).
     """
 
     method: str = "hybrid"
@@ -298,6 +305,7 @@ class LiftingSettings:
     align_cad: bool = True
     triangulate_aligned: bool = False
     alignment: AlignmentSettings = field(default_factory=AlignmentSettings)
+    station_check_captures: int = 30
     aligned_residual_sigma_mm: float = 0.1
 
     def __post_init__(self) -> None:
@@ -1189,16 +1197,47 @@ def aligned_views(
     if not todo or not any(bool(v.mask.any()) for v in views.values()):
         return out, {}
     cameras = {n: v.camera for n, v in views.items()}
-    grays = {n: gray_image(views[n].image) for n in todo}
-    edges = {
-        n: cad_edges(surface, cameras[n], spacing_px=settings.alignment.spacing_px) for n in todo
-    }
-    scale = views[todo[0]].camera.image_size[0] / REFERENCE_WIDTH_PX
-    result = align_views(grays, cameras, edges, surface, sigma, settings.alignment.scaled(scale))
+    result = align_images(
+        {n: views[n].image for n in todo}, cameras, surface, sigma, settings.alignment
+    )
     for n, r in result.items():
         if r.pose is not None:
             out[n] = replace(views[n], cad_pose=r.pose)
     return out, result
+
+
+def align_images(
+    images: Mapping[str, Any],
+    cameras: Mapping[str, Camera],
+    surface: CadSurface,
+    sigma: CalibrationSigma,
+    settings: AlignmentSettings | None = None,
+) -> dict[str, ViewAlignment]:
+    """Register the CAD to each view's raw frame (:func:`.alignment.align_views`).
+
+    Parameters
+    ----------
+    images : mapping of camera name to (H, W) or (H, W, 3) array
+        Raw frames of the views to align, at their cameras' calibrated size.
+    cameras : mapping of camera name to Camera
+        Every view of the capture (views without an image take part through the prior).
+    surface : CadSurface
+    sigma : CalibrationSigma
+    settings : AlignmentSettings, optional
+        At the full 2592-pixel width; scaled here to the images' width.
+
+    Returns
+    -------
+    dict of camera name to ViewAlignment
+        One per view in ``images``.
+    """
+    st = AlignmentSettings() if settings is None else settings
+    if not images:
+        return {}
+    grays = {n: gray_image(im) for n, im in images.items()}
+    edges = {n: cad_edges(surface, cameras[n], spacing_px=st.spacing_px) for n in images}
+    scale = cameras[next(iter(images))].image_size[0] / REFERENCE_WIDTH_PX
+    return align_views(grays, cameras, edges, surface, sigma, st.scaled(scale))
 
 
 def _to_defect(
