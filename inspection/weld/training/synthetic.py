@@ -86,11 +86,13 @@ class SyntheticSettings:
         there misses them.
     window_min_cos_incidence : float
         The far start pool keeps the surface a window sees within ``arccos`` of this of
-        its normal (default 0.15: 81.4 deg). The top camera sees the low front face of the
-        module at 78-80 deg (cos 0.18-0.22) and the edge camera's window does not reach
-        it, yet scratches there are plain dashed glints in the top view; the earlier
-        bound (0.25, 75.5 deg) left that face out of the pool, and the network missed the
-        labelled scratches there (peak probability 0.02-0.05).
+        its normal (default 0.25: 75.5 deg). The top camera sees the low front face of the
+        module at 78-80 deg (cos 0.18-0.22) and the edge camera's window does not reach it,
+        so that face is not in the default pool, and the network misses the labelled
+        scratches there (plain dashed glints, peak probability 0.00-0.06). 0.15 (81.4 deg)
+        brings it in; trained so with the default command it did not help (docs/training.md,
+        "Tried and dropped": with 26 synthetic captures about one synthetic scratch lands
+        there, and tuning archive 707's scratch recall fell from 0.76 to 0.67).
     missing_length_mm : (float, float)
         Uniform range of a missing stretch.
     max_missing_fraction : float
@@ -108,7 +110,7 @@ class SyntheticSettings:
     along_seam_share: float = 0.5
     start_near_seam_mm: float = 6.0
     window_start_share: float = 0.3
-    window_min_cos_incidence: float = 0.15
+    window_min_cos_incidence: float = 0.25
     missing_length_mm: tuple[float, float] = (2.5, 9.0)
     max_missing_fraction: float = 0.6
     alpha_range: tuple[float, float] = (0.7, 1.0)
@@ -180,7 +182,7 @@ def window_start_triangles(
     surface: CadSurface,
     hits: Sequence[WindowHits],
     *,
-    min_cos_incidence: float = 0.15,
+    min_cos_incidence: float = 0.25,
     step_px: int = 2,
 ) -> np.ndarray:
     """Triangles of the CAD that some weld window sees: the start pool of scratches away
@@ -192,7 +194,7 @@ def window_start_triangles(
     hits : sequence of WindowHits
         CAD hits of the windows (any processing scale).
     min_cos_incidence : float
-        Only hits seen within ``arccos`` of this of the normal (default 81.4 deg, as
+        Only hits seen within ``arccos`` of this of the normal (default 75.5 deg, as
         :attr:`SyntheticSettings.window_min_cos_incidence`): a scratch on a surface seen
         edge-on has no pixels to learn from.
     step_px : int

@@ -140,10 +140,11 @@ def test_window_start_pool_is_what_the_windows_see(surface, hits):
     near_seam = seam_start_triangles(surface, 3.0)
     assert len(np.setdiff1d(pool, near_seam)) > 0  # it reaches beyond the seams
     assert np.isfinite(centroids).all()
-    # a stricter incidence bound keeps a subset; the default keeps grazing views (81 deg)
+    # a stricter incidence bound keeps a subset, a looser one a superset
     strict = window_start_triangles(surface, list(hits.values()), min_cos_incidence=0.5)
-    assert np.isin(strict, pool).all() and len(strict) <= len(pool)
-    assert SyntheticSettings().window_min_cos_incidence == pytest.approx(0.15)
+    loose = window_start_triangles(surface, list(hits.values()), min_cos_incidence=0.1)
+    assert np.isin(strict, pool).all() and np.isin(pool, loose).all()
+    assert SyntheticSettings().window_min_cos_incidence == pytest.approx(0.25)
     with pytest.raises(ValueError, match="window_min_cos_incidence"):
         SyntheticSettings(window_min_cos_incidence=0.0)
     # an edge-on-only requirement leaves nothing; a bad step is refused
