@@ -9,6 +9,20 @@ from pathlib import Path
 import typer
 
 
+def _synthetic_settings(far_share: float | None, far_min_cos: float | None):
+    """The synthetic-defect settings with the CLI's overrides; None when there are none."""
+    from dataclasses import replace
+
+    from inspection.weld.training import SyntheticSettings
+
+    changes = {}
+    if far_share is not None:
+        changes["window_start_share"] = float(far_share)
+    if far_min_cos is not None:
+        changes["window_min_cos_incidence"] = float(far_min_cos)
+    return replace(SyntheticSettings(), **changes) if changes else None
+
+
 def _crop(value: str | None) -> tuple[int, int] | None:
     if value is None:
         return None
@@ -82,6 +96,18 @@ def train(
         min=0,
         help="Add exactly this many synthetic captures (overrides --defective-share).",
     ),
+    far_scratch_share: float = typer.Option(
+        None,
+        "--far-scratch-share",
+        help="Share of synthetic scratches that start anywhere a window sees, not only "
+        "near a seam (default 0.3).",
+    ),
+    far_min_cos: float = typer.Option(
+        None,
+        "--far-min-cos",
+        help="Those starts only where a window sees the surface within arccos of this "
+        "of its normal (default 0.25, 75.5 deg; 0.15 reaches the top view's front face).",
+    ),
     gan_steps: int = typer.Option(
         None,
         "--gan-steps",
@@ -146,6 +172,7 @@ def train(
             synthetic=False if no_synthetic else None,
             defective_share=defective_share,
             synthetic_captures=synthetic_captures,
+            synthetic_settings=_synthetic_settings(far_scratch_share, far_min_cos),
             gan_steps=gan_steps,
             val_fraction=val_fraction,
             seed=seed,
