@@ -37,8 +37,16 @@ _PIXEL_LENGTH_FIELDS = (
     "max_extent_px",
     "whitened_highpass_px",
     "whitened_energy_px",
+    "residual_washout_sigma_px",
+    "residual_washout_erode_px",
 )
-_PIXEL_AREA_FIELDS = ("min_area_px", "max_area_px", "curved_min_area_px", "tier_max_area_px")
+_PIXEL_AREA_FIELDS = (
+    "min_area_px",
+    "max_area_px",
+    "curved_min_area_px",
+    "tier_max_area_px",
+    "residual_washout_max_area_px",
+)
 _PIXEL_STEP_FIELDS = ("coarse_step_px", "curvature_step_px")
 
 
@@ -166,6 +174,46 @@ class PaintConfig:
         bosses and lips of segments 17, 18 and 24 of the tuning archives (seeds 601-603)
         span 5-20 %, and no true defect of those archives lies in such a core (0.05
         removed 4 of their 18 false defects and no true one; docs/paint.md, fifth round).
+    residual_washout : bool, default True
+        Search the members that the size filter removed as too large (the part's shape:
+        a dense feature-line band, a boss) for defects inside them: compact places where
+        the fringes wash out, the modulation ``B`` falling to at most
+        ``residual_washout_ratio`` of its local background fitted inside the member
+        (:func:`~inspection.paint.filters.modulation_washouts`). A local defect scatters
+        the light and ``B`` drops sharply on every side; the band changes the phase
+        derivative smoothly and, where its fringes alias, ``B`` falls along the band, not
+        at a compact place. Each washout is a candidate (its score: the peak departure of
+        its fused region), judged by the edge and curvature filters and, like a member of
+        the whitened tier, by the washout test against its surroundings
+        (:func:`~inspection.paint.filters.modulation_drop`, here at
+        ``residual_washout_ratio``), and not vetoed as the residual's core. On three
+        tuning archives (seeds 601-603) it found 8 of the 62 missed defects (dirt, spits,
+        fish eyes, water spots on the feature-line band of segments 1, 8-10 and 18) and
+        added no false defect (docs/paint.md, sixth round).
+    residual_washout_ratio : float, default 0.5
+        Seed of a residual washout: ``B`` at most this fraction of its local background;
+        also the largest ``modulation_drop`` (lowest ``B`` of the fused region over the
+        median ``B`` around it) a residual washout may have (``washout_ratio`` is for
+        members that stand out of the score on their own).
+    residual_washout_extent_ratio : float, default 0.7
+        Extent of a residual washout (hysteresis): ``B`` at most this fraction of its
+        background; the extent must pass the size filter (``min_area_px``,
+        ``max_area_px``, ``max_extent_px``), so drops along a band, which join into long
+        groups, are not washouts.
+    residual_washout_max_area_px : int, default 40
+        Larger residual washouts are not candidates: the defects hidden in a shape
+        residual that wash the fringes out are sharp and small (dirt, spits, fish eyes,
+        water spots of up to about 2 mm, 9 px across: 7-31 px of washout on the tuning
+        archives), while the part's own compact drops of ``B`` on bosses and lips
+        (segments 18, 23, 24) were 26-400 px, 95 % of them above 54 px; a washout that
+        reaches the rim of the searched region (the tip of a cut-out) is not one either
+        (docs/paint.md, sixth round).
+    residual_washout_sigma_px : float, default 6.0
+        Gaussian sigma (px) of the local background of ``B`` inside the member.
+    residual_washout_erode_px : float, default 2.0
+        The member's region (at pixel resolution, inside the fringe region) is eroded by
+        this radius (px) before the search: its own boundary is where ``B`` and the score
+        change with the band.
 
     Surface-curvature filter (Canny + Hough on the fringe lines)
 
@@ -269,6 +317,12 @@ class PaintConfig:
     max_extent_px: float = 60.0
     shape_veto: bool = True
     shape_veto_share: float = 0.05
+    residual_washout: bool = True
+    residual_washout_ratio: float = 0.5
+    residual_washout_extent_ratio: float = 0.7
+    residual_washout_sigma_px: float = 6.0
+    residual_washout_erode_px: float = 2.0
+    residual_washout_max_area_px: int = 40
     curvature_filter: bool = True
     curvature_step_px: int = 4
     hough_threshold: int = 10
@@ -331,6 +385,8 @@ class PaintConfig:
             "footprint_fraction",
             "washout_ratio",
             "shape_veto_share",
+            "residual_washout_ratio",
+            "residual_washout_extent_ratio",
         ):
             need(0.0 <= getattr(self, name) <= 1.0, name, "must lie in [0, 1]")
         for name in (
@@ -345,6 +401,8 @@ class PaintConfig:
             "curved_min_area_px",
             "tier_max_area_px",
             "merge_radius_mm",
+            "residual_washout_erode_px",
+            "residual_washout_max_area_px",
         ):
             need(getattr(self, name) >= 0, name, "must be >= 0")
         for name in (
@@ -359,8 +417,14 @@ class PaintConfig:
             "whitened_highpass_px",
             "whitened_energy_px",
             "tier_min_period_px",
+            "residual_washout_sigma_px",
         ):
             need(getattr(self, name) > 0, name, "must be > 0")
+        need(
+            self.residual_washout_ratio <= self.residual_washout_extent_ratio,
+            "residual_washout_ratio",
+            "must be at most residual_washout_extent_ratio",
+        )
         need(0.0 < self.hysteresis_ratio <= 1.0, "hysteresis_ratio", "must lie in (0, 1]")
         for name in ("curved_threshold_factor", "curved_small_threshold_factor"):
             need(getattr(self, name) >= 1.0, name, "must be >= 1 (or inf)")

@@ -24,6 +24,7 @@ __all__ = [
     "passes_size_filter",
     "is_edge_artefact",
     "modulation_drop",
+    "modulation_washouts",
 ]
 
 TWO_PI = 2.0 * np.pi
@@ -299,3 +300,151 @@ def modulation_drop(
     if not around > 0:
         return 1.0
     return float(b[fp].min()) / around
+
+
+def modulation_washouts(
+    modulation: np.ndarray,
+    inside: np.ndarray,
+    *,
+    sigma_px: float,
+    max_ratio: float,
+    extent_ratio: float,
+    min_area_px: int,
+    max_area_px: float,
+    max_extent_px: float,
+    fuse_px: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Compact places where the fringe modulation drops sharply below its local background.
+
+    A local defect (dirt, a fish eye, spits, water spots) bends the surface so steeply that
+    the rays one pixel collects spread over many screen points: the fringes wash out there
+    and the modulation ``B`` falls well below that of the paint around it, on every side.
+    The part's own shape (a dense feature-line band, a boss) changes the phase derivative
+    smoothly; where its fringes get too dense for the pixels, ``B`` falls along the band
+    (iso-frequency contours), not at a compact place.
+
+    1. Local background of ``B``: a Gaussian-weighted mean over ``inside`` (a normalised
+       convolution, so the boundary of ``inside`` does not bias it), re-estimated twice
+       without the places at or below ``extent_ratio`` of the previous estimate (a washout
+       does not lower its own background); fitted on blocks of about ``sigma_px / 3``
+       px and interpolated to the pixels. ``relative = B / background``.
+    2. Hysteresis, as for the pool: pixels at or below ``extent_ratio`` are the extent,
+       fused by an elliptical dilation of radius ``fuse_px`` (a fish eye's dark ring may
+       break into arcs); a fused group is a washout when it holds a seed pixel at or
+       below ``max_ratio`` and its extent pixels pass the size filter (``min_area_px`` to
+       ``max_area_px`` pixels, bounding-box diagonal at most ``max_extent_px``) and none
+       of them lies on the rim of ``inside`` (a drop that reaches it may go on outside:
+       the tip of a no-fringe area or cut-out reaching into the searched region). A drop
+       of ``B`` along a band joins into one long extent group and fails the size filter.
+
+    Parameters
+    ----------
+    modulation : ndarray of shape (h, w), float
+        ``B`` (grey levels), pixel grid of a window.
+    inside : ndarray of shape (h, w), bool
+        Where to search and what the background is fitted over (e.g. the eroded inside of
+        a shape residual).
+    sigma_px : float
+        Gaussian sigma (px) of the local background; well above a defect's radius.
+    max_ratio : float
+        Seed: ``relative`` at most this.
+    extent_ratio : float
+        Extent: ``relative`` at most this (``>= max_ratio``).
+    min_area_px, max_area_px : int, float
+        Extent pixels a washout has (the size filter's limits).
+    max_extent_px : float
+        Longest bounding-box diagonal (px) of a washout's extent pixels.
+    fuse_px : int
+        Radius (px) of the dilation fusing extent pixels into one group (0: none).
+
+    Returns
+    -------
+    labels : ndarray of shape (h, w), int32
+        0 where no washout, ``1 .. n`` on the extent pixels of washout ``i``.
+    relative : ndarray of shape (h, w), float32
+        ``B`` over its local background on ``inside``; 1 outside it.
+    """
+    b = check_image(modulation, "modulation").astype(np.float32, copy=False)
+    m = check_image(np.asarray(inside), "inside").astype(bool)
+    check_same_shape([b, m], ["modulation", "inside"])
+    if not sigma_px > 0:
+        raise ValueError(f"sigma_px: must be > 0, got {sigma_px!r}")
+    if not 0.0 <= max_ratio <= extent_ratio:
+        raise ValueError(
+            f"max_ratio, extent_ratio: need 0 <= max_ratio <= extent_ratio, got "
+            f"{max_ratio!r} and {extent_ratio!r}"
+        )
+    relative = np.ones(b.shape, np.float32)
+    labels = np.zeros(b.shape, np.int32)
+    if not m.any():
+        return labels, relative
+    # The background is smooth on the scale of sigma: it is fitted on a grid of ``step``
+    # px blocks (about sigma / 3, a power of two; block means over ``inside``) and
+    # interpolated back once, for a fraction of the work of full-resolution blurs.
+    step = 1
+    while step * 2 <= sigma_px / 3.0:
+        step *= 2
+    h, w = b.shape
+    hs, ws = -(-h // step), -(-w // step)
+    sigma_s = sigma_px / step
+    size = 2 * int(np.ceil(3.0 * sigma_s)) + 1
+    mf = m.astype(np.float32)
+
+    def coarse(x: np.ndarray) -> np.ndarray:
+        # block means (a last partial block is stretched a little: the same mapping is
+        # used on the way back, so the background stays aligned with the pixels)
+        return x if step == 1 else cv2.resize(x, (ws, hs), interpolation=cv2.INTER_AREA)
+
+    def blur(x: np.ndarray) -> np.ndarray:
+        return cv2.GaussianBlur(x, (size, size), sigma_s, borderType=cv2.BORDER_CONSTANT)
+
+    cover = coarse(mf)  # share of each block inside
+    b_c = coarse(b * mf) / np.maximum(cover, np.float32(1e-6))  # block mean inside
+    weights = cover
+    for it in range(3):
+        background = blur(b_c * weights) / np.maximum(blur(weights), np.float32(1e-6))
+        if it < 2:
+            weights = cover * (b_c > np.float32(extent_ratio) * background)
+    if step > 1:
+        background = cv2.resize(background, (w, h), interpolation=cv2.INTER_LINEAR)
+    np.divide(b, np.maximum(background, np.float32(1e-6)), out=relative, where=m)
+    extent = (m & (relative <= extent_ratio)).astype(np.uint8)
+    seeds = m & (relative <= max_ratio)
+    if not seeds.any():
+        return labels, relative
+    r = int(fuse_px)
+    # the groups are looked for on the box around the extent only (the window may be a
+    # whole feature-line band; its washed-out places are few)
+    ex, ey, ew, eh = cv2.boundingRect(cv2.findNonZero(extent))
+    ry0, ry1 = max(0, ey - r - 1), min(h, ey + eh + r + 1)
+    rx0, rx1 = max(0, ex - r - 1), min(w, ex + ew + r + 1)
+    box = (slice(ry0, ry1), slice(rx0, rx1))
+    ext_b = extent[box]
+    fused = (
+        ext_b
+        if r <= 0
+        else cv2.dilate(ext_b, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    )
+    n, groups, stats, _ = cv2.connectedComponentsWithStats(fused, connectivity=8)
+    counts = np.bincount(groups[ext_b > 0], minlength=n)
+    seeded = np.unique(groups[seeds[box]])
+    # a drop that reaches the rim of ``inside`` may go on outside it (the tip of a
+    # no-fringe area, a cut-out, the end of the fringe region): not known to be compact
+    m8 = m.astype(np.uint8)
+    rim = (m8 > 0) & (
+        cv2.erode(m8, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0) == 0
+    )
+    open_groups = set(np.unique(groups[rim[box] & (ext_b > 0)]).tolist())
+    out = labels[box]
+    kept = 0
+    for i in seeded[seeded > 0].tolist():
+        if i in open_groups or not int(min_area_px) <= counts[i] <= max_area_px:
+            continue
+        bx, by, bw, bh = (int(v) for v in stats[i, :4])
+        win = (slice(by, by + bh), slice(bx, bx + bw))
+        own = (groups[win] == i) & (ext_b[win] > 0)
+        ys, xs = np.nonzero(own)
+        if float(np.hypot(xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)) <= max_extent_px:
+            kept += 1
+            out[win][own] = kept
+    return labels, relative

@@ -9,7 +9,9 @@
 4. defect pool: departures of the derivative from its smooth background, in noise sigmas,
    on a small pyramid (:mod:`inspection.paint.pool`, section 3.3), plus the whitened tier
    for sharp small defects on the finest level (not in the paper),
-5. the three false-defect filters (:mod:`inspection.paint.filters`),
+5. the three false-defect filters (:mod:`inspection.paint.filters`), and a search of the
+   members too large for the size filter (the part's shape) for the compact washouts of
+   the fringe modulation that sharp defects hidden in them leave (not in the paper),
 6. attributes of the surviving defects (:mod:`inspection.paint.attributes`, section 3.4).
 
 Speed: the full-resolution work is a handful of passes of OpenCV SIMD kernels over float32
@@ -41,6 +43,7 @@ from inspection.paint.filters import (
     curved_regions,
     is_edge_artefact,
     modulation_drop,
+    modulation_washouts,
     passes_size_filter,
 )
 from inspection.paint.fringe import fringe_region, saturated_pixels
@@ -672,6 +675,7 @@ class _Found:
     verdict: str | None
     threshold: float
     whitened: bool = False
+    washout: bool = False
 
 
 def _one_per_defect(found: list[_Found]) -> list[_Found]:
@@ -769,12 +773,36 @@ def _stage_candidates(wk: SegmentWork) -> None:
                     ox, oy = cand.origin
                     cand = dataclasses.replace(cand, centroid_px=(cx + ox, cy + oy))
                 found.append(_Found(k, cand, verdict, t_loc, lv.whitened))
-        kept = _one_per_defect([f for f in found if f.verdict is None])
+        if cfg.residual_washout and shapes:
+            # a residual washout was found by its drop of B: the washout test against its
+            # surroundings asks for the same drop (washout_ratio is for members found by
+            # their score alone)
+            cfg_w = dataclasses.replace(cfg, washout_ratio=cfg.residual_washout_ratio)
+            for cand in _residual_washouts(wk, geometry, shapes, (x0, y0, x1, y1)):
+                verdict, t_loc = _judge(
+                    cand,
+                    lambda c=cand, box=(cx0, cy0, cw, ch), o=(x0, y0): _curved_share(wk, c, box, o),
+                    lambda w=cand.window, g=geometry: g.distance(w, cfg.edge_margin_px),
+                    cfg_w,
+                    lambda c=cand, g=geometry, o=(x0, y0): _modulation_drop(wk, g, c, o),
+                    needs_washout=True,
+                )
+                found.append(_Found(0, cand, verdict, t_loc, washout=True))
+        kept = _one_per_defect([f for f in found if f.verdict is None and not f.washout])
         if cfg.shape_veto and shapes:
             for f in kept:
                 if _inside_shape_residual(f.cand, shapes, cfg.shape_veto_share):
                     f.verdict = "size"  # reported with the filtered members below
             kept = [f for f in kept if f.verdict is None]
+        # washouts inside the shape residuals are defects the residual hid; they are not
+        # its core (no veto), and add to the members kept, never replace one
+        for f in sorted(
+            (f for f in found if f.verdict is None and f.washout), key=lambda f: -f.cand.peak
+        ):
+            if any(f.cand.overlaps(o.cand) for o in kept):
+                f.verdict = "size"  # one defect: the member kept already reports it
+            else:
+                kept.append(f)
         for f in kept:
             if wk.pool_map is not None:
                 rows, cols = f.cand.window
@@ -788,6 +816,118 @@ def _stage_candidates(wk: SegmentWork) -> None:
             if f.verdict is not None
         ]
         wk.rejected.extend(_one_per_artefact(rejected + too_large))
+
+
+def _residual_washouts(
+    wk: SegmentWork,
+    geometry: _RoiGeometry,
+    shapes: list[tuple[Candidate, int, np.ndarray]],
+    box: tuple[int, int, int, int],
+) -> list[Candidate]:
+    """Washouts of the fringe modulation inside the members too large for the size filter.
+
+    The too-large members (the part's shape: a dense feature-line band, a boss) are
+    searched, at pixel resolution, on their fused regions inside the fringe region,
+    eroded by ``residual_washout_erode_px``, for compact drops of ``B`` below its local
+    background (:func:`~inspection.paint.filters.modulation_washouts`). Each washout
+    becomes a candidate on the pixel grid (ROI frame): its footprint the washout's extent
+    pixels, its fused region their dilation by ``fuse_px``, its centroid weighted by the
+    depth ``1 - B / background``, its peak the largest departure score of any pyramid
+    level over the fused region.
+
+    Parameters
+    ----------
+    wk : SegmentWork
+        The segment (modulation and level scores are read from it).
+    geometry : _RoiGeometry
+        The region of interest's fringe mask.
+    shapes : list of (Candidate, int, ndarray)
+        The too-large members, each on its level grid (ROI frame) with its block size.
+    box : (int, int, int, int)
+        ``(x0, y0, x1, y1)`` of the region of interest (px, analysed images).
+
+    Returns
+    -------
+    list of Candidate
+        On the pixel grid of the analysed images, ROI frame (``window``, ``bbox_px``,
+        ``centroid_px`` and ``peak_yx`` relative to ``box``'s corner); ``peak`` in the
+        sigmas of the pyramid levels.
+    """
+    cfg = wk.cfg
+    x0, y0, _, _ = box
+    roi = geometry.mask
+    union = np.zeros(roi.shape, np.uint8)
+    for big, f, _ in shapes:
+        rows, cols = big.window
+        region = big.region.repeat(f, 0).repeat(f, 1)
+        r0, c0 = rows.start * f, cols.start * f
+        r1, c1 = min(roi.shape[0], r0 + region.shape[0]), min(roi.shape[1], c0 + region.shape[1])
+        union[r0:r1, c0:c1] |= region[: r1 - r0, : c1 - c0].astype(np.uint8)
+    union &= roi.astype(np.uint8)
+    e = int(round(cfg.residual_washout_erode_px))
+    if e > 0:
+        union = cv2.erode(
+            union,
+            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * e + 1, 2 * e + 1)),
+            borderType=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
+    pts = cv2.findNonZero(union)
+    if pts is None:
+        return []
+    bx, by, bw, bh = cv2.boundingRect(pts)
+    win = (slice(by, by + bh), slice(bx, bx + bw))
+    b = wk.modulation[y0 + by : y0 + by + bh, x0 + bx : x0 + bx + bw]
+    labels, relative = modulation_washouts(
+        b,
+        union[win] > 0,
+        sigma_px=cfg.residual_washout_sigma_px,
+        max_ratio=cfg.residual_washout_ratio,
+        extent_ratio=cfg.residual_washout_extent_ratio,
+        min_area_px=cfg.min_area_px,
+        max_area_px=min(cfg.max_area_px, cfg.residual_washout_max_area_px),
+        max_extent_px=cfg.max_extent_px,
+        fuse_px=int(cfg.fuse_px),
+    )
+    n = int(labels.max())
+    if n == 0:
+        return []
+    r = int(cfg.fuse_px)
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    levels = [lv for lv in wk.levels if not lv.whitened]
+    out: list[Candidate] = []
+    h, w = roi.shape
+    for i in range(1, n + 1):
+        ys, xs = np.nonzero(labels == i)
+        ys, xs = ys + by, xs + bx  # ROI frame
+        wr0, wr1 = max(0, int(ys.min()) - r), min(h, int(ys.max()) + r + 1)
+        wc0, wc1 = max(0, int(xs.min()) - r), min(w, int(xs.max()) + r + 1)
+        pixels = np.zeros((wr1 - wr0, wc1 - wc0), np.uint8)
+        pixels[ys - wr0, xs - wc0] = 1
+        region = (cv2.dilate(pixels, disc) > 0) & roi[wr0:wr1, wc0:wc1]
+        ry, rx = np.nonzero(region)
+        gy, gx = ry + wr0 + y0, rx + wc0 + x0  # analysed-image frame
+        peak_map = np.zeros(ry.size, np.float32)
+        for lv in levels:
+            np.maximum(peak_map, lv.score[gy >> lv.k, gx >> lv.k], out=peak_map)
+        j = int(np.argmax(peak_map))
+        depth = np.maximum(1.0 - relative[ys - by, xs - bx].astype(np.float64), 0.0)
+        total = float(depth.sum())
+        cx = float(np.dot(depth, xs) / total) if total > 0 else float(xs.mean())
+        cy = float(np.dot(depth, ys) / total) if total > 0 else float(ys.mean())
+        out.append(
+            Candidate(
+                window=(slice(wr0, wr1), slice(wc0, wc1)),
+                pixels=pixels > 0,
+                region=region,
+                area_px=int(ys.size),
+                bbox_px=(int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max())),
+                centroid_px=(cx, cy),
+                peak=float(peak_map[j]),
+                peak_yx=(int(ry[j]) + wr0, int(rx[j]) + wc0),
+            )
+        )
+    return out
 
 
 def _inside_shape_residual(
