@@ -12,18 +12,20 @@ from inspection.paint.filters import modulation_washouts
 CFG = PaintConfig()
 
 
+#: The rule's parameters as the segment passes them with the default configuration.
+PARAMS = {
+    "sigma_px": CFG.residual_washout_sigma_px,
+    "max_ratio": CFG.residual_washout_ratio,
+    "extent_ratio": CFG.residual_washout_extent_ratio,
+    "min_area_px": CFG.min_area_px,
+    "max_area_px": min(CFG.max_area_px, CFG.residual_washout_max_area_px),
+    "max_extent_px": CFG.max_extent_px,
+    "fuse_px": CFG.fuse_px,
+}
+
+
 def _washouts(b: np.ndarray, inside: np.ndarray):
-    return modulation_washouts(
-        b,
-        inside,
-        sigma_px=CFG.residual_washout_sigma_px,
-        max_ratio=CFG.residual_washout_ratio,
-        extent_ratio=CFG.residual_washout_extent_ratio,
-        min_area_px=CFG.min_area_px,
-        max_area_px=min(CFG.max_area_px, CFG.residual_washout_max_area_px),
-        max_extent_px=CFG.max_extent_px,
-        fuse_px=CFG.fuse_px,
-    )
+    return modulation_washouts(b, inside, **PARAMS)
 
 
 def _band(shape=(60, 160), rows=slice(15, 45), seed=0):
