@@ -129,8 +129,9 @@ def station_offsets(
     """The station-level extrinsics check for the capture's station, calibration and CAD.
 
     Reads the first ``settings.station_check_captures`` complete dual-view captures of the
-    archive with the same station, calibration id and CAD id (days in order, then by
-    capture time; the capture itself may be one of them), registers the CAD to each of
+    archive with the same station, calibration id and CAD id (days in order from the
+    calibration's ``valid_from``, then by capture time; the capture itself may be one of
+    them), registers the CAD to each of
     their views with the file's calibration (:func:`inspection.weld.lifting.align_images`),
     and returns each camera's mean pose (:func:`inspection.weld.lifting.estimate_station_offsets`;
     at least half of the captures must align a camera). Empty when the check is off, the
@@ -155,7 +156,11 @@ def station_offsets(
     if key in _STATIONS:
         return _STATIONS[key]
     chosen: list[tuple[str, str, Any]] = []
+    valid_from = getattr(capture.calibration, "valid_from", None)
+    first_day = valid_from.date().isoformat() if valid_from is not None else ""
     for day in archive.days():
+        if day < first_day:  # no capture of this calibration can be older than it
+            continue
         for ref in archive.capture_refs(days=[day], stations=[meta.station_id]):
             try:
                 other = archive.open_capture(ref, check_images=False)
