@@ -80,6 +80,16 @@ class SkeletonSettings:
         Width (1-sigma, px of arc length) of the Gaussian that smooths the pixel staircase.
     min_length_px : float
         Shorter chains (after end extension) are dropped.
+    border_margin_px : float
+        A chain end within this many pixels plus its half-width of the image border is
+        not a free end: the defect may go on outside the field of view (0: off).
+    absorb : mapping of class name to class name
+        The first class's mask takes in the pixels of the second that fill a gap in it
+        narrower than ``absorb_px``: a scratch across a missing weld is labelled scratch
+        there and would cut the missing weld in two side-by-side pieces (two chains of one
+        defect); the scratch itself keeps its pixels.
+    absorb_px : float
+        Diameter of the closing that finds such gaps, px (0: off).
     end_caps : mapping of class name to {"round", "flat"}
         How the defect ends (see the module docstring).
     """
@@ -93,6 +103,9 @@ class SkeletonSettings:
     step_px: float = 1.5
     smoothing_px: float = 1.5
     min_length_px: float = 3.0
+    border_margin_px: float = 2.0
+    absorb: Mapping[str, str] = field(default_factory=lambda: {"missing_weld": "scratch"})
+    absorb_px: float = 15.0
     end_caps: Mapping[str, str] = field(
         default_factory=lambda: {"scratch": "round", "missing_weld": "flat"}
     )
@@ -119,6 +132,8 @@ class SkeletonSettings:
             step_px=max(0.5, self.step_px * factor),
             smoothing_px=self.smoothing_px * factor,
             min_length_px=self.min_length_px * factor,
+            border_margin_px=self.border_margin_px * factor,
+            absorb_px=self.absorb_px * factor,
         )
 
 
@@ -354,6 +369,66 @@ def _prune(skel: np.ndarray, dt: np.ndarray, settings: SkeletonSettings) -> np.n
     return skel
 
 
+def _pair_across_crossings(
+    branches: list[_Branch],
+    ports: dict[int, list[tuple[int, int]]],
+    partner: dict[tuple[int, int], tuple[int, int]],
+    dirs: dict[tuple[int, int], np.ndarray],
+    rc: np.ndarray,
+    nodes: list[list[int]],
+    dt: np.ndarray,
+    cos_limit: float,
+) -> None:
+    """Pair the four arms of a shallow crossing of two lines (``partner``, in place).
+
+    Two thin lines crossing at a shallow angle do not meet in one skeleton junction: the
+    skeleton of the X is two junctions joined by a short inner branch, each with two
+    outer arms. Pairing each junction on its own joins one arm to the inner branch, and
+    which one depends on a few pixels: a line may run in on one defect and out on the
+    other, and the other two arms are left as chains ending at the junctions (one defect
+    seen as two pieces). Here, where an inner branch at most ``3 * max(4, 2 * dt)`` px
+    long joins two junctions of three arms each and both junctions paired their arms
+    with it, the four outer arms are paired across the crossing as two straight lines:
+    of the two ways to pair the first junction's arms with the second's, the one whose
+    worse pair is straighter, if both its pairs continue each other within the join
+    angle. One pair runs through the inner branch, the other steps over the crossing
+    from one junction to the other (the chain walk jumps the few pixels between them).
+    """
+    for bi, b in enumerate(branches):
+        n1, n2 = b.ends
+        if n1 < 0 or n2 < 0 or n1 == n2:
+            continue
+        m1, m2 = (bi, 0), (bi, 1)
+        if m1 not in partner or m2 not in partner:
+            continue  # the inner branch is not part of a through line
+        r1, c1 = rc[nodes[n1][0]]
+        r2, c2 = rc[nodes[n2][0]]
+        inner_max = 3.0 * max(4.0, 2.0 * float(max(dt[r1, c1], dt[r2, c2])))
+        if len(b.path) - 1 > inner_max:
+            continue
+        arms1 = [p for p in ports.get(n1, []) if p[0] != bi]
+        arms2 = [q for q in ports.get(n2, []) if q[0] != bi]
+        if len(arms1) != 2 or len(arms2) != 2 or not all(a in dirs for a in arms1 + arms2):
+            continue
+        if {a[0] for a in arms1} & {a[0] for a in arms2}:
+            continue  # an arm that runs from one junction to the other: a loop, not an X
+        options = []
+        for q_first in (arms2, arms2[::-1]):
+            pairs = list(zip(arms1, q_first, strict=True))
+            worst = max(float(dirs[p] @ dirs[q]) for p, q in pairs)
+            options.append((worst, pairs))
+        worst, pairs = min(options, key=lambda o: o[0])
+        if worst > cos_limit:
+            continue
+        for a in (*arms1, *arms2, m1, m2):
+            partner.pop(a, None)
+        (pa, qa), (pb, qb) = pairs
+        # the first line through the inner branch, the second over the crossing
+        partner[pa], partner[m1] = m1, pa
+        partner[qa], partner[m2] = m2, qa
+        partner[pb], partner[qb] = qb, pb
+
+
 def _direction(rc: np.ndarray, path: list[int], reach: int) -> np.ndarray:
     """Unit direction (row, col) leaving the first pixel of ``path``, over ``reach`` pixels."""
     j = min(len(path) - 1, max(1, reach))
@@ -408,6 +483,7 @@ def skeleton_chains(
         for end, nid in enumerate(b.ends):
             if nid >= 0 and deg_node[nid] >= 3:
                 ports.setdefault(nid, []).append((bi, end))
+    all_dirs: dict[tuple[int, int], np.ndarray] = {}
     for nid, plist in ports.items():
         jr, jc = rc[nodes[nid][0]]
         reach = int(max(4, 2 * dt[jr, jc]))
@@ -427,6 +503,8 @@ def skeleton_chains(
             if p not in partner and q not in partner:
                 partner[p] = q
                 partner[q] = p
+        all_dirs.update(dirs)
+    _pair_across_crossings(branches, ports, partner, all_dirs, rc, nodes, dt, cos_limit)
 
     def free(bi: int, end: int) -> bool:
         nid = branches[bi].ends[end]
@@ -626,6 +704,7 @@ def mask_chains(
     r0, r1 = max(0, rows[0] - pad), min(m.shape[0], rows[-1] + 1 + pad)
     c0, c1 = max(0, cols[0] - pad), min(m.shape[1], cols[-1] + 1 + pad)
     origin = np.array([c0, r0], dtype=np.float64)
+    frame = (m.shape[1], m.shape[0])  # the full image (W, H), before the crop
     m = m[r0:r1, c0:c1]
     if prob is not None:
         prob = prob[r0:r1, c0:c1]
@@ -633,8 +712,12 @@ def mask_chains(
         guides = {k: [_shift_guide(g, origin) for g in v] for k, v in guides.items()}
     H, W = m.shape
     for name, value in classes.items():
+        own = m == value
+        other = s.absorb.get(name)
+        if other in classes and s.absorb_px >= 2 and own.any():
+            own = _absorb(own, m == classes[other], s.absorb_px)
         binary = clean_mask(
-            m == value,
+            own,
             opening_radius_px=s.opening_radius_px,
             min_area_px=s.min_area_px,
             min_extent_px=s.min_extent_px,
@@ -665,6 +748,13 @@ def mask_chains(
             for pts, free_ends, end_cap in candidates:
                 pts = resample_chain(pts, 0.5, s.smoothing_px) if len(pts) > 1 else pts
                 hw = _half_width(dt, pts)
+                free_ends = _free_inside_frame(
+                    pts + np.array([xa, ya], dtype=np.float64) + origin,
+                    hw,
+                    free_ends,
+                    frame,
+                    s.border_margin_px,
+                )
                 if len(pts) > 1:
                     for which in (1, 0):  # last end, then first end
                         if not free_ends[which]:
@@ -709,6 +799,55 @@ def mask_chains(
                 pts = pts + np.array([xa, ya], dtype=np.float64) + origin
                 out.append(PixelChain(name, pts, hw, free_ends, p_mean, comp - 1))
     return out
+
+
+def _absorb(own: np.ndarray, other: np.ndarray, width_px: float) -> np.ndarray:
+    """``own`` with the pixels of ``other`` that fill a gap in it narrower than
+    ``width_px`` (a morphological closing of ``own``, restricted to ``other``)."""
+    d = int(round(width_px)) | 1
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (d, d))
+    closed = cv2.morphologyEx(own.astype(np.uint8), cv2.MORPH_CLOSE, k).astype(bool)
+    return own | (closed & other)
+
+
+def _free_inside_frame(
+    pts: np.ndarray,
+    half_width: np.ndarray,
+    free_ends: tuple[bool, bool],
+    frame: tuple[int, int],
+    margin_px: float,
+) -> tuple[bool, bool]:
+    """``free_ends`` without the ends that lie at the image border.
+
+    A chain that runs out of the image ends where the field of view ends, not where the
+    defect does: that end says nothing about the defect's extent (the fusion takes the
+    extent from the other view, :func:`~inspection.weld.lifting.fusion.fuse_curve`), and
+    it gets no end cap.
+
+    Parameters
+    ----------
+    pts : (n, 2) float
+        The chain's points, full-image pixel coordinates ``[x, y]``.
+    half_width : (n,) float
+        Half the mask width at each point, px.
+    free_ends : (bool, bool)
+    frame : (W, H)
+        The image size.
+    margin_px : float
+        An end within ``margin_px + half_width`` of a border is not free (0: off).
+    """
+    if margin_px <= 0 or len(pts) == 0:
+        return free_ends
+    w, h = frame
+    out = list(free_ends)
+    for which, i in ((0, 0), (1, len(pts) - 1)):
+        if not out[which]:
+            continue
+        x, y = pts[i]
+        d = min(x, y, (w - 1) - x, (h - 1) - y)
+        if d <= margin_px + float(half_width[i]):
+            out[which] = False
+    return (bool(out[0]), bool(out[1]))
 
 
 def _shift_guide(guide: Any, origin: np.ndarray) -> Any:
