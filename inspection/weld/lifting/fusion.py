@@ -156,6 +156,7 @@ def cluster_point_sets(
     links: Sequence[tuple[int, int]] = (),
     *,
     join_gap_mm: float = 1.5,
+    cannot_link: Sequence[tuple[int, int]] = (),
 ) -> list[list[int]]:
     """Group point sets that belong to one defect.
 
@@ -164,10 +165,14 @@ def cluster_point_sets(
     sets : sequence of PointSet
     links : sequence of (int, int)
         Pairs of indices into ``sets`` known to show the same defect (cross-view
-        correspondences).
+        correspondences), strongest first: where ``cannot_link`` forbids a join, the
+        links taken earlier win.
     join_gap_mm : float
         Sets of the same class are also joined when a free end of one lies within this
         distance of any point of the other.
+    cannot_link : sequence of (int, int)
+        Pairs of indices into ``sets`` that are two defects whatever the links say (two
+        chains of one view that cross each other): no group holds both.
 
     Returns
     -------
@@ -176,9 +181,21 @@ def cluster_point_sets(
     """
     n = len(sets)
     uf = _UnionFind(n)
+    apart = [(int(i), int(j)) for i, j in cannot_link]
+
+    def join(i: int, j: int) -> None:
+        a, b = uf.find(i), uf.find(j)
+        if a == b:
+            return
+        for x, y in apart:
+            fx, fy = uf.find(x), uf.find(y)
+            if {fx, fy} == {a, b}:
+                return
+        uf.union(a, b)
+
     for i, j in links:
         if sets[i].class_name == sets[j].class_name:
-            uf.union(int(i), int(j))
+            join(int(i), int(j))
     if join_gap_mm > 0 and n > 1:
         trees = [cKDTree(s.points_mm) if len(s) else None for s in sets]
         for i, s in enumerate(sets):
@@ -192,7 +209,7 @@ def cluster_point_sets(
                     continue
                 d, _ = trees[j].query(np.asarray(ends), k=1)
                 if np.min(d) <= join_gap_mm:
-                    uf.union(i, j)
+                    join(i, j)
     groups: dict[int, list[int]] = {}
     for i in range(n):
         groups.setdefault(uf.find(i), []).append(i)
@@ -325,6 +342,7 @@ def fuse_curve(
     bridge_max_mm: float = 0.0,
     bridge_sigma_fraction: float = 0.1,
     max_chain_overlap_mm: float = 1.5,
+    stub_max_mm: float = 0.0,
 ) -> list[FusedCurve]:
     """Fuse the point sets of one defect into ordered, resampled polylines.
 
@@ -363,6 +381,11 @@ def fuse_curve(
         (:func:`_defer_parallel_chains`; 0: off). Like the junction cuts
         (:func:`_junction_cuts`) and the registration of the views' ends, hybrid
         (``weighted``) only: the baseline keeps the paper's plain fusion.
+    stub_max_mm : float
+        A curve of a later round shorter than this whose points all come from chains
+        that gave most of their points to earlier curves is dropped: the points of a
+        chain that lie off its own curve (rays that grazed past an edge onto a face the
+        defect is not on) are not a second defect (0: off; hybrid only).
 
     Returns
     -------
@@ -386,7 +409,8 @@ def fuse_curve(
     bridges = _bridge_pairs(sets, start, P, bridge_max_mm)
     # Round after round: a cluster can hold a branch (two defects that touch, a side
     # scratch) that lies off the first spine; what no spine took is ordered again.
-    for _ in range(max_rounds):
+    for round_no in range(max_rounds):
+        used_before = used.copy()
         left = np.flatnonzero(~used)
         if len(left) < 2:
             break
@@ -425,6 +449,11 @@ def fuse_curve(
                     for a, b in bridges
                     if part[a] and part[b]
                 ]
+                if weighted and round_no > 0 and stub_max_mm > 0:
+                    ks = np.unique(member[idx])
+                    spent = all(used_before[member == k].mean() > 0.5 for k in ks)
+                    if spent and _length(P[idx][np.argsort(s_all[idx])]) < stub_max_mm:
+                        continue
                 out += _bin_curve(
                     P[idx],
                     C[idx],
@@ -594,19 +623,28 @@ def _curve_ends(
     less certain than the best one (:data:`END_TRUST` times, at least 0.3 mm) are then not
     trusted; of the trusted ones, the outermost wins (a view that sees less of the defect,
     e.g. part of it occluded, stops early), averaged by inverse variance with the others
-    that agree with it within 3 sigma. Without a free end, the outermost point.
+    that agree with it within 3 sigma. A chain end that is not free (a junction, the image
+    border) proposes nothing but bounds the extent: the curve reaches at least that far.
+    Without a free end, the outermost point.
     """
     s_in = s_all[near]
     lo, hi = float(s_in.min()), float(s_in.max())
     if not weighted:
         return lo, hi
     cands: dict[str, list[tuple[float, float, str]]] = {"lo": [], "hi": []}
+    # A chain end that is not free (a junction, the image border) is no evidence of where
+    # the defect ends, but the defect runs at least that far.
+    bound = {"lo": np.inf, "hi": -np.inf}
     for k, st in enumerate(sets):
         g = [int(start[k]), int(start[k] + len(st) - 1)]
+        order = (0, 1) if s_all[g[0]] <= s_all[g[1]] else (1, 0)
+        for side, e in zip(("lo", "hi"), order, strict=True):
+            if not st.free_ends[e] and near[g[e]]:
+                x = float(s_all[g[e]])
+                bound[side] = min(bound[side], x) if side == "lo" else max(bound[side], x)
         ok = [bool(st.free_ends[0] and near[g[0]]), bool(st.free_ends[1] and near[g[1]])]
         if not any(ok):
             continue
-        order = (0, 1) if s_all[g[0]] <= s_all[g[1]] else (1, 0)
         for side, e in zip(("lo", "hi"), order, strict=True):
             if not ok[e]:
                 continue
@@ -626,7 +664,8 @@ def _curve_ends(
         outer = max(trusted, key=lambda x: sign * x[0])
         agree = [x for x in trusted if abs(x[0] - outer[0]) <= 3.0 * np.sqrt(x[1] + outer[1])]
         w = np.array([1.0 / v for _, v in agree])
-        out.append(float(np.sum(w * np.array([x for x, _ in agree])) / w.sum()))
+        end = float(np.sum(w * np.array([x for x, _ in agree])) / w.sum())
+        out.append(min(end, bound["lo"]) if side == "lo" else max(end, bound["hi"]))
     if out[1] <= out[0]:
         return lo, hi
     return out[0], out[1]

@@ -40,7 +40,7 @@ extent and anchor the single-view points of the defect.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Protocol
 
@@ -192,6 +192,10 @@ class LiftingSettings:
         Two chains of one view that run side by side along one fused curve for longer than
         this are two defects that touch (:func:`.fusion.fuse_curve`): the one farther from
         the curve becomes its own record (0: off).
+    stub_max_mm : float
+        A later piece of a fused cluster shorter than this, made only of points of chains
+        that gave most of theirs to an earlier curve, is dropped (:func:`.fusion.fuse_curve`):
+        a chain's points off its own curve are grazing rays, not a second defect (0: off).
     model_sigma_mm : float
         Isotropic 1-sigma for centreline localisation not in Eq. (6).
     anchor_residual_sigma_mm : float
@@ -284,6 +288,7 @@ class LiftingSettings:
     bridge_max_mm: float = 8.0
     bridge_sigma_fraction: float = 0.1
     max_chain_overlap_mm: float = 1.5
+    stub_max_mm: float = 4.0
     model_sigma_mm: float = 0.03
     anchor_residual_sigma_mm: float = 0.08
     capture_anchor_sigma_mm: float = 0.2
@@ -1068,6 +1073,116 @@ def _free_ends_kept(free: tuple[bool, bool], ok: np.ndarray) -> tuple[bool, bool
     return (bool(free[0] and ok[0]), bool(free[1] and ok[-1]))
 
 
+def crossing_chains(
+    chains: Sequence[PixelChain], views: Sequence[str], *, end_px: float = 4.0
+) -> list[tuple[int, int]]:
+    """Pairs of chains of one view that cross each other: two defects.
+
+    One defect's centreline does not cross itself, so two chains of one view, class and
+    mask component that come within a pixel plus their half-widths of each other away
+    from their ends (more than ``end_px`` plus the half-width of arc length from either
+    end; a chain that ends on another, a T or a fan, is not a crossing) show two defects
+    that cross (:func:`.skeleton.skeleton_chains` pairs a crossing's arms). The views'
+    links can still join their points across the crossing, where the two defects run
+    close; :func:`.fusion.cluster_point_sets` keeps such pairs apart.
+
+    Parameters
+    ----------
+    chains : sequence of PixelChain
+    views : sequence of str
+        The view of each chain.
+    end_px : float
+
+    Returns
+    -------
+    list of (int, int)
+        Index pairs ``i < j``.
+    """
+    out = []
+    inner = []
+    for c in chains:
+        p = np.asarray(c.pixels, dtype=np.float64)
+        if len(p) < 2:
+            inner.append(None)
+            continue
+        s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
+        margin = end_px + float(np.median(c.half_width_px))
+        keep = (s > margin) & (s < s[-1] - margin)
+        inner.append((p[keep], np.asarray(c.half_width_px)[keep]) if keep.any() else None)
+    for i in range(len(chains)):
+        for j in range(i + 1, len(chains)):
+            a, b = chains[i], chains[j]
+            if views[i] != views[j] or a.class_name != b.class_name:
+                continue
+            if a.component != b.component or inner[i] is None or inner[j] is None:
+                continue
+            (pa, ha), (pb, hb) = inner[i], inner[j]
+            d = np.linalg.norm(pa[:, None, :] - pb[None, :, :], axis=2)
+            if np.any(d <= 1.0 + 0.5 * (ha[:, None] + hb[None, :])):
+                out.append((i, j))
+    return out
+
+
+def separate_point_sets(
+    sets: Sequence[PointSet],
+    *,
+    near_mm: float = 3.0,
+    end_mm: float = 1.5,
+    min_spread: float = 0.6,
+) -> list[tuple[int, int]]:
+    """Pairs of point sets of one view that show two defects, judged in 3-D.
+
+    Two chains of one view and class that come within ``near_mm`` of each other (the
+    fusion's longest spanning-tree edge, where their points would join into one curve)
+    are the same defect only when they are pieces one after the other: their closest
+    points are an end of each (within ``end_mm`` of arc length), and the pieces go on
+    away from each other, the distance between their far ends at least ``min_spread``
+    times the sum of their chords (1 for a straight continuation, about 0.7 for a defect
+    folding over a right-angled CAD edge). Two chains that meet at their ends and turn
+    back together (a V or a U: two defects touching at an end, 0.2-0.5) or that run
+    beside or across each other away from their ends are two defects. A chain that ends
+    on another's side (a T) is left to the fusion, which orders branches separately.
+
+    Returns
+    -------
+    list of (int, int)
+        Index pairs ``i < j`` into ``sets``.
+    """
+    out = []
+    info = []
+    for st in sets:
+        p = st.points_mm
+        s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))] if len(p) else p
+        info.append((cKDTree(p) if len(p) else None, s))
+    for i in range(len(sets)):
+        for j in range(i + 1, len(sets)):
+            a, b = sets[i], sets[j]
+            if a.view != b.view or a.class_name != b.class_name:
+                continue
+            (ta, sa), (tb, sb) = info[i], info[j]
+            if ta is None or tb is None or len(a) < 2 or len(b) < 2:
+                continue
+            d, jb = tb.query(a.points_mm, k=1)
+            ia = int(np.argmin(d))
+            if d[ia] > near_mm:
+                continue
+            jb = int(jb[ia])
+            end_a = sa[ia] <= end_mm or sa[ia] >= sa[-1] - end_mm
+            end_b = sb[jb] <= end_mm or sb[jb] >= sb[-1] - end_mm
+            if end_a != end_b:
+                continue  # a T: one ends on the other's side
+            if not end_a:
+                out.append((i, j))  # beside or across each other
+                continue
+            near_a, far_a = (0, -1) if sa[ia] <= sa[-1] / 2 else (-1, 0)
+            near_b, far_b = (0, -1) if sb[jb] <= sb[-1] / 2 else (-1, 0)
+            pa, pb = a.points_mm, b.points_mm
+            chords = np.linalg.norm(pa[far_a] - pa[near_a]) + np.linalg.norm(pb[far_b] - pb[near_b])
+            if np.linalg.norm(pa[far_a] - pb[far_b]) < min_spread * chords:
+                out.append((i, j))
+    return out
+
+
 def _lift_hybrid(
     views: list[ViewChains],
     surface: CadSurface,
@@ -1085,14 +1200,22 @@ def _lift_hybrid(
     sets, owner = _point_sets(lifted)
     where = {o: j for j, o in enumerate(owner)}
     links = []
-    for pa, pb, count in votes:
+    for pa, pb, count in sorted(votes, key=lambda v: -v[2]):  # strongest first
         ia, ib = index[pa], index[pb]
         if ia not in where or ib not in where:
             continue
         small = min(len(lifted[ia].chain), len(lifted[ib].chain))
         if count >= min(settings.min_link_points, max(1, small // 2)):
             links.append((where[ia], where[ib]))
-    groups = cluster_point_sets(sets, links, join_gap_mm=settings.join_gap_mm)
+    apart = {
+        (where[i], where[j])
+        for i, j in crossing_chains([L.chain for L in lifted], [L.view for L in lifted])
+        if i in where and j in where
+    }
+    apart |= set(separate_point_sets(sets, near_mm=settings.max_edge_mm))
+    groups = cluster_point_sets(
+        sets, links, join_gap_mm=settings.join_gap_mm, cannot_link=sorted(apart)
+    )
     _reanchor(lifted, [[owner[j] for j in g] for g in groups], sigma, settings)
     sets, owner = _point_sets(lifted)  # re-read the moved points
     curves = []
@@ -1107,6 +1230,7 @@ def _lift_hybrid(
             bridge_max_mm=settings.bridge_max_mm,
             bridge_sigma_fraction=settings.bridge_sigma_fraction,
             max_chain_overlap_mm=settings.max_chain_overlap_mm,
+            stub_max_mm=settings.stub_max_mm,
         )
     return curves
 
