@@ -386,12 +386,14 @@ def _pair_across_crossings(
     outer arms. Pairing each junction on its own joins one arm to the inner branch, and
     which one depends on a few pixels: a line may run in on one defect and out on the
     other, and the other two arms are left as chains ending at the junctions (one defect
-    seen as two pieces). Here, where an inner branch at most ``3 * max(4, 2 * dt)`` px
+    seen as two pieces). Here, where an inner branch at most ``8 * max(4, 2 * dt)`` px
     long joins two junctions of three arms each and both junctions paired their arms
     with it, the four outer arms are paired across the crossing as two straight lines:
     of the two ways to pair the first junction's arms with the second's, the one whose
     worse pair is straighter, if both its pairs continue each other within the join
-    angle. One pair runs through the inner branch, the other steps over the crossing
+    angle and each pair's line passes through both junctions (the step between them lies
+    within ``4 dt + 2`` px of it, about two line widths: two side branches at different
+    places of one line are not in line, not a crossing). One pair runs through the inner branch, the other steps over the crossing
     from one junction to the other (the chain walk jumps the few pixels between them).
     """
     for bi, b in enumerate(branches):
@@ -403,9 +405,10 @@ def _pair_across_crossings(
             continue  # the inner branch is not part of a through line
         r1, c1 = rc[nodes[n1][0]]
         r2, c2 = rc[nodes[n2][0]]
-        inner_max = 3.0 * max(4.0, 2.0 * float(max(dt[r1, c1], dt[r2, c2])))
-        if len(b.path) - 1 > inner_max:
+        half = float(max(dt[r1, c1], dt[r2, c2]))
+        if len(b.path) - 1 > 8.0 * max(4.0, 2.0 * half):
             continue
+        step = np.array([r2 - r1, c2 - c1], dtype=np.float64)
         arms1 = [p for p in ports.get(n1, []) if p[0] != bi]
         arms2 = [q for q in ports.get(n2, []) if q[0] != bi]
         if len(arms1) != 2 or len(arms2) != 2 or not all(a in dirs for a in arms1 + arms2):
@@ -416,9 +419,17 @@ def _pair_across_crossings(
         for q_first in (arms2, arms2[::-1]):
             pairs = list(zip(arms1, q_first, strict=True))
             worst = max(float(dirs[p] @ dirs[q]) for p, q in pairs)
-            options.append((worst, pairs))
-        worst, pairs = min(options, key=lambda o: o[0])
-        if worst > cos_limit:
+            # Each line passes through both junctions (they lie where the two lines
+            # overlap): the step from one to the other is within about two line widths
+            # of it. Two side branches at different places of one line are not in line.
+            off = 0.0
+            for p, q in pairs:
+                u = dirs[q] - dirs[p]
+                u = u / max(float(np.linalg.norm(u)), 1e-9)
+                off = max(off, abs(float(u[0] * step[1] - u[1] * step[0])))
+            options.append((worst, off, pairs))
+        worst, off, pairs = min(options, key=lambda o: o[0])
+        if worst > cos_limit or off > 4.0 * half + 2.0:
             continue
         for a in (*arms1, *arms2, m1, m2):
             partner.pop(a, None)

@@ -154,3 +154,66 @@ def test_guided_chain_follows_the_seam_through_a_short_wide_band():
     # No seam near the component: None.
     far = SeamGuide("S2", guide.pixels + [200.0, 0.0], guide.half_width_px, guide.px_per_mm)
     assert guided_chain(comp, (0, 0), [far], search_mm=0.5) is None
+
+
+def _straightness(c) -> float:
+    """Largest distance (px) of a chain's points from the chord between its ends."""
+    p0, p1 = c.pixels[0], c.pixels[-1]
+    u = (p1 - p0) / np.linalg.norm(p1 - p0)
+    r = c.pixels - p0
+    return float(np.abs(u[0] * r[:, 1] - u[1] * r[:, 0]).max())
+
+
+@pytest.mark.parametrize("half_angle_deg", [8.0, 12.0])
+def test_two_lines_crossing_at_a_shallow_angle_stay_two_whole_straight_chains(half_angle_deg):
+    # At a shallow angle the skeleton of the X is two junctions joined by a short inner
+    # branch; each line must still come out whole (not one line in on the first and out
+    # on the second, nor two halves ending at the junctions).
+    t = np.tan(np.deg2rad(half_angle_deg))
+    m = np.zeros((100, 200), np.uint8)
+    for sign in (1, -1):
+        p0 = (10, int(round(50 - sign * 90 * t)))
+        p1 = (190, int(round(50 + sign * 90 * t)))
+        cv2.line(m, p0, p1, 1, 3)
+    chains = mask_chains(m)
+    assert len(chains) == 2
+    for c in chains:
+        assert c.free_ends == (True, True)
+        assert c.length_px > 170
+        assert _straightness(c) < 3.0  # one line: a chain that swaps lines is 10+ px off
+
+
+def test_a_chain_that_runs_out_of_the_image_has_no_free_end_there():
+    m = _line_mask((0, 30), (100, 50), width=3)
+    (c,) = mask_chains(m)
+    at_border = 0 if c.pixels[0, 0] < c.pixels[-1, 0] else 1
+    assert c.free_ends[at_border] is False and c.free_ends[1 - at_border] is True
+    # The end inside the image keeps its cap; the border end is where the view stops.
+    assert min(c.pixels[0, 0], c.pixels[-1, 0]) < 3.0
+    (c0,) = mask_chains(m, settings=SkeletonSettings(border_margin_px=0.0))
+    assert c0.free_ends == (True, True)
+
+
+def test_a_scratch_across_a_missing_weld_does_not_cut_it_in_two():
+    m = np.zeros((60, 140), np.uint8)
+    cv2.rectangle(m, (20, 20), (120, 40), 2, -1)  # the missing weld: a flat-ended band
+    cv2.line(m, (70, 5), (66, 55), 1, 3)  # a scratch across it, labelled scratch there
+    chains = mask_chains(m)
+    missing = [c for c in chains if c.class_name == "missing_weld"]
+    scratch = [c for c in chains if c.class_name == "scratch"]
+    assert len(missing) == 1 and len(scratch) == 1
+    assert np.sort(missing[0].pixels[[0, -1], 0]) == pytest.approx([19.5, 120.5], abs=1.0)
+    assert scratch[0].length_px > 45  # the scratch keeps its own pixels
+    # Without taking the scratch's pixels in, the band is two pieces side by side.
+    off = SkeletonSettings(absorb_px=0.0)
+    assert len([c for c in mask_chains(m, settings=off) if c.class_name == "missing_weld"]) == 2
+
+
+def test_side_branches_at_two_places_of_one_line_are_not_taken_for_a_crossing():
+    m = _line_mask((10, 50), (190, 50), width=3, shape=(100, 200))
+    cv2.line(m, (80, 50), (80, 10), 1, 3)  # a branch up ...
+    cv2.line(m, (110, 50), (110, 90), 1, 3)  # ... and one down, 30 px further on
+    chains = sorted(mask_chains(m), key=lambda c: -c.length_px)
+    assert len(chains) == 3
+    assert chains[0].length_px > 175 and _straightness(chains[0]) < 1.5
+    assert all(not all(c.free_ends) for c in chains[1:])  # each ends on the line
