@@ -382,8 +382,8 @@ def fuse_curve(
         (:func:`_junction_cuts`) and the registration of the views' ends, hybrid
         (``weighted``) only: the baseline keeps the paper's plain fusion.
     stub_max_mm : float
-        A curve of a later round shorter than this whose points all come from chains
-        that gave most of their points to earlier curves is dropped: the points of a
+        A later curve shorter than this whose points all come from chains that gave
+        most of their points to earlier curves is dropped: the points of a
         chain that lie off its own curve (rays that grazed past an edge onto a face the
         defect is not on) are not a second defect (0: off; hybrid only).
 
@@ -409,8 +409,7 @@ def fuse_curve(
     bridges = _bridge_pairs(sets, start, P, bridge_max_mm)
     # Round after round: a cluster can hold a branch (two defects that touch, a side
     # scratch) that lies off the first spine; what no spine took is ordered again.
-    for round_no in range(max_rounds):
-        used_before = used.copy()
+    for _ in range(max_rounds):
         left = np.flatnonzero(~used)
         if len(left) < 2:
             break
@@ -431,6 +430,7 @@ def fuse_curve(
                 )
             if near.sum() < 2:
                 continue
+            used_before = used.copy()  # what earlier curves took
             used |= near
             progress = True
             cuts = _junction_cuts(near, s_all, member, sets, start) if weighted else []
@@ -449,7 +449,7 @@ def fuse_curve(
                     for a, b in bridges
                     if part[a] and part[b]
                 ]
-                if weighted and round_no > 0 and stub_max_mm > 0:
+                if weighted and stub_max_mm > 0 and used_before.any():
                     ks = np.unique(member[idx])
                     spent = all(used_before[member == k].mean() > 0.5 for k in ks)
                     if spent and _length(P[idx][np.argsort(s_all[idx])]) < stub_max_mm:

@@ -234,3 +234,101 @@ def test_a_defect_one_view_breaks_at_a_junction_but_the_other_sees_whole_stays_o
     ]
     (one,) = fuse_curve(sets)
     assert one.length_mm == pytest.approx(16.0, abs=0.1)
+
+
+# --------------------------------------------------------------------------- two defects or one
+def _piece(p0, p1, step: float = 0.1) -> np.ndarray:
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    n = int(np.ceil(np.linalg.norm(p1 - p0) / step)) + 1
+    return p0 + np.linspace(0.0, 1.0, n)[:, None] * (p1 - p0)
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "apart"),
+    [
+        # pieces one after the other: one defect broken by the mask
+        (((0, 0, 0), (8, 0, 0)), ((9, 0, 0), (16, 0, 0)), False),
+        # folding over a right-angled CAD edge: still one defect
+        (((0, 0, 0), (8, 0, 0)), ((8.5, 0, -0.5), (8.5, 0, -8)), False),
+        # a V: two defects touching at an end
+        (((0, 0, 0), (10, 0, 0)), ((0.3, 0, 0), (9, 5, 0)), True),
+        # a U: two scratches 1 mm apart at one end, turning back together
+        (((0, 0, 0), (12, -3, 0)), ((0, 1, 0), (14, 2, 0)), True),
+        # side by side
+        (((0, 0, 0), (10, 0, 0)), ((1, 1, 0), (9, 1.2, 0)), True),
+        # across each other
+        (((0, 0, 0), (10, 0, 0)), ((5, -4, 0), (5, 4, 0)), True),
+        # a T: one ends on the other's side, left to the fusion's rounds
+        (((0, 0, 0), (10, 0, 0)), ((5, 0.3, 0), (5, 8, 0)), False),
+        # far apart
+        (((0, 0, 0), (10, 0, 0)), ((0, 6, 0), (10, 6, 0)), False),
+    ],
+)
+def test_separate_point_sets_known_answers(a, b, apart):
+    from inspection.weld.lifting.pipeline import separate_point_sets
+
+    sets = [_set("edge", _piece(*a)), _set("edge", _piece(*b))]
+    assert separate_point_sets(sets) == ([(0, 1)] if apart else [])
+    # Chains of two views are never judged this way (the views' links decide).
+    assert separate_point_sets([sets[0], _set("top", sets[1].points_mm)]) == []
+
+
+def test_cannot_link_keeps_the_stronger_links_and_two_crossing_defects_apart():
+    from inspection.weld.lifting.fusion import cluster_point_sets
+
+    a_e, b_e = (
+        _set("edge", _piece((0, 0, 0), (10, 0, 0))),
+        _set("edge", _piece((5, -4, 0), (5, 4, 0))),
+    )
+    a_t, b_t = _set("top", a_e.points_mm + 0.05), _set("top", b_e.points_mm + 0.05)
+    sets = [a_e, b_e, a_t, b_t]
+    links = [(0, 2), (1, 3), (0, 3)]  # strongest first; the last one is a crossing's mix-up
+    assert cluster_point_sets(sets, links) == [[0, 1, 2, 3]]
+    assert cluster_point_sets(sets, links, cannot_link=[(0, 1), (2, 3)]) == [[0, 2], [1, 3]]
+
+
+def test_points_of_a_chain_off_its_own_curve_are_not_a_second_defect():
+    line = _line(0.0, 12.0)
+    stray = line[40:60] + [0.0, 0.0, 3.0]  # rays that grazed past an edge onto another face
+    pts = np.vstack([line[:40], stray, line[60:]])
+    sets = [_set("edge", pts), _set("top", line + [0.0, 0.05, 0.0])]
+    (one,) = fuse_curve(sets, stub_max_mm=4.0)
+    assert one.length_mm == pytest.approx(12.0, abs=0.2)
+    assert len(fuse_curve(sets, stub_max_mm=0.0)) == 2  # without the rule: a 2 mm record
+
+
+def test_an_end_at_the_image_border_bounds_the_curve_but_proposes_no_end():
+    # The edge view runs out of its image at x = 10 (no free end there); the top view
+    # sees the defect up to x = 7 only (occluded), with a free end: the curve is at
+    # least as long as the edge view's chain.
+    a = _set("edge", _line(0.0, 10.0), free_ends=(True, False))
+    b = _set("top", _line(0.0, 7.0), sigma=0.1)
+    (fused,) = fuse_curve([a, b])
+    assert fused.length_mm == pytest.approx(10.0, abs=0.1)
+
+
+def _scratch(p0, p1) -> np.ndarray:
+    return _piece((p0[0], p0[1], BOX[2]), (p1[0], p1[1], BOX[2]))
+
+
+@pytest.mark.parametrize(
+    "second",
+    [
+        ((49.0, 8.0), (45.0, 30.0)),  # across the first at a shallow angle
+        ((46.0, 8.0), (52.0, 28.0)),  # 1 mm from the first at one end, then apart: a U
+    ],
+)
+def test_two_scratches_crossing_or_touching_at_an_end_are_two_records_of_their_lengths(
+    surface, cameras, second
+):
+    first = _scratch((45.0, 8.0), (48.0, 30.0))
+    other = _scratch(*second)
+    sigma = CalibrationSigma(surface_sigma_mm=0.2)
+    views = {
+        n: ViewInput(cam, draw_mask(cam, [(1, first), (1, other)])) for n, cam in cameras.items()
+    }
+    records = lift_defects(views, surface, sigma)
+    assert len(records) == 2
+    got = sorted(d.length_mm for d in records)
+    want = sorted([polyline_length_mm(first), polyline_length_mm(other)])
+    assert got == pytest.approx(want, rel=0.03)
