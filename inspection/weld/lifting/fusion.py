@@ -27,7 +27,7 @@ millimetre-level bounds". Here:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -157,6 +157,7 @@ def cluster_point_sets(
     *,
     join_gap_mm: float = 1.5,
     cannot_link: Sequence[tuple[int, int]] = (),
+    join_gap_by_class: Mapping[str, float] | None = None,
 ) -> list[list[int]]:
     """Group point sets that belong to one defect.
 
@@ -173,6 +174,8 @@ def cluster_point_sets(
     cannot_link : sequence of (int, int)
         Pairs of indices into ``sets`` that are two defects whatever the links say (two
         chains of one view that cross each other): no group holds both.
+    join_gap_by_class : mapping of class name to float, optional
+        ``join_gap_mm`` for the sets of these classes instead.
 
     Returns
     -------
@@ -196,10 +199,12 @@ def cluster_point_sets(
     for i, j in links:
         if sets[i].class_name == sets[j].class_name:
             join(int(i), int(j))
-    if join_gap_mm > 0 and n > 1:
+    gaps = dict(join_gap_by_class or {})
+    if n > 1 and max([join_gap_mm, *gaps.values()]) > 0:
         trees = [cKDTree(s.points_mm) if len(s) else None for s in sets]
         for i, s in enumerate(sets):
-            if not len(s):
+            gap = float(gaps.get(s.class_name, join_gap_mm))
+            if not len(s) or gap <= 0:
                 continue
             ends = [s.points_mm[e] for e, free in zip((0, -1), s.free_ends, strict=True) if free]
             if not ends:
@@ -208,7 +213,7 @@ def cluster_point_sets(
                 if j == i or other.class_name != s.class_name or trees[j] is None:
                     continue
                 d, _ = trees[j].query(np.asarray(ends), k=1)
-                if np.min(d) <= join_gap_mm:
+                if np.min(d) <= gap:
                     join(i, j)
     groups: dict[int, list[int]] = {}
     for i in range(n):

@@ -174,6 +174,10 @@ class LiftingSettings:
         Cross-view partners needed to treat two chains as one defect.
     join_gap_mm : float
         Free ends of same-class curves this close are joined (cross-face continuity).
+    missing_weld_join_gap_mm : float or None
+        The same for missing welds (None: ``join_gap_mm``). A missing weld's mask is as
+        wide as the bead and breaks where bead is left, so two of its pieces a millimetre
+        apart on one seam are two gaps in the bead, not one defect broken by the mask.
     step_mm : float
         Vertex spacing of the records' polylines (metrics-v1 samples at 0.5 mm).
     smoothing_bins : float
@@ -281,6 +285,7 @@ class LiftingSettings:
     max_surface_offset_mm: float = 2.0
     min_link_points: int = 3
     join_gap_mm: float = 1.5
+    missing_weld_join_gap_mm: float | None = 0.5
     step_mm: float = 0.5
     smoothing_bins: float = 1.0
     max_edge_mm: float = 3.0
@@ -1214,7 +1219,15 @@ def _lift_hybrid(
     }
     apart |= set(separate_point_sets(sets, near_mm=settings.max_edge_mm))
     groups = cluster_point_sets(
-        sets, links, join_gap_mm=settings.join_gap_mm, cannot_link=sorted(apart)
+        sets,
+        links,
+        join_gap_mm=settings.join_gap_mm,
+        cannot_link=sorted(apart),
+        join_gap_by_class=(
+            {"missing_weld": settings.missing_weld_join_gap_mm}
+            if settings.missing_weld_join_gap_mm is not None
+            else None
+        ),
     )
     _reanchor(lifted, [[owner[j] for j in g] for g in groups], sigma, settings)
     sets, owner = _point_sets(lifted)  # re-read the moved points

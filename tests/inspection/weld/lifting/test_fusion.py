@@ -332,3 +332,26 @@ def test_two_scratches_crossing_or_touching_at_an_end_are_two_records_of_their_l
     got = sorted(d.length_mm for d in records)
     want = sorted([polyline_length_mm(first), polyline_length_mm(other)])
     assert got == pytest.approx(want, rel=0.03)
+
+
+def test_two_missing_welds_a_millimetre_apart_on_one_seam_stay_two():
+    from inspection.weld.lifting.fusion import cluster_point_sets
+
+    def gap(x0, x1, view):
+        s = _set(view, _line(x0, x1))
+        return PointSet(view, "missing_weld", s.points_mm, s.covariances, s.sources)
+
+    sets = [
+        gap(0.0, 4.0, "edge"),
+        gap(5.0, 9.0, "edge"),
+        gap(0.0, 4.0, "top"),
+        gap(5.0, 9.0, "top"),
+    ]
+    links = [(0, 2), (1, 3)]
+    assert cluster_point_sets(sets, links, join_gap_by_class={"missing_weld": 0.5}) == [
+        [0, 2],
+        [1, 3],
+    ]
+    # With the general 1.5 mm (a scratch broken by its mask) they would be one defect.
+    assert cluster_point_sets(sets, links) == [[0, 1, 2, 3]]
+    assert LiftingSettings().missing_weld_join_gap_mm == 0.5
