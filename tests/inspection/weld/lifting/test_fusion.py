@@ -355,3 +355,21 @@ def test_two_missing_welds_a_millimetre_apart_on_one_seam_stay_two():
     # With the general 1.5 mm (a scratch broken by its mask) they would be one defect.
     assert cluster_point_sets(sets, links) == [[0, 1, 2, 3]]
     assert LiftingSettings().missing_weld_join_gap_mm == 0.5
+
+
+def test_crossing_chains_finds_chains_of_one_view_that_cross_not_a_t():
+    from inspection.weld.lifting.pipeline import crossing_chains
+    from inspection.weld.lifting.skeleton import PixelChain
+
+    def chain(p0, p1, component=0):
+        p = _piece((*p0, 0.0), (*p1, 0.0), step=1.5)[:, :2]
+        return PixelChain("scratch", p, np.full(len(p), 1.0), (True, True), None, component)
+
+    a = chain((0, 50), (100, 50))
+    across = chain((50, 0), (50, 100))
+    t = chain((30, 51), (30, 100))  # ends on a's side
+    assert crossing_chains([a, across], ["edge", "edge"]) == [(0, 1)]
+    assert crossing_chains([a, t], ["edge", "edge"]) == []
+    assert crossing_chains([a, across], ["edge", "top"]) == []  # two views: the links decide
+    other = chain((50, 0), (50, 100), component=1)
+    assert crossing_chains([a, other], ["edge", "edge"]) == []  # two mask components never touch
