@@ -49,3 +49,12 @@ def unit(v: np.ndarray) -> np.ndarray:
     """Rows of ``v`` scaled to unit length (zero rows stay zero)."""
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
+
+
+def arc_length(points: np.ndarray) -> np.ndarray:
+    """Cumulative arc length at each vertex of a polyline ``(n, d)``: ``(n,)``, 0 first
+    (empty for no points)."""
+    p = np.asarray(points, dtype=np.float64)
+    if len(p) == 0:
+        return np.zeros(0)
+    return np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]

@@ -37,7 +37,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra, minimum_spanning_tree
 from scipy.spatial import cKDTree
 
-from inspection.weld.lifting._arrays import as_points
+from inspection.weld.lifting._arrays import arc_length, as_points
 from inspection.weld.lifting.uncertainty import (
     distance_quantile,
     perpendicular_covariance,
@@ -896,7 +896,7 @@ def _resample(
     follow the nearest original vertex."""
     if len(X) < 2:
         return X.copy(), C.copy(), src.copy()
-    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(X, axis=0), axis=1))]
+    arc = arc_length(X)
     total = arc[-1]
     if total <= 0:
         return X[:1].copy(), C[:1].copy(), src[:1].copy()

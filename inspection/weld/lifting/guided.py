@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from inspection.weld.camera import Camera, points_to_camera, project_points
+from inspection.weld.lifting._arrays import arc_length
 from inspection.weld.lifting.raycast import CadSurface
 
 __all__ = ["SeamGuide", "guided_chain", "seam_guides"]
@@ -97,7 +98,7 @@ def _seam_guides(camera: Camera, surface: CadSurface, step_mm: float) -> list[Se
         p = seam.polyline_mm
         if len(p) < 2:
             continue
-        s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
+        s = arc_length(p)
         si = np.linspace(0.0, s[-1], max(2, int(np.ceil(s[-1] / step_mm)) + 1))
         P = np.column_stack([np.interp(si, s, p[:, d]) for d in range(3)])
         q = project_points(P, camera)
@@ -141,7 +142,7 @@ def _seam_guides(camera: Camera, surface: CadSurface, step_mm: float) -> list[Se
 
 def _resample_px(q: np.ndarray, values: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
     """Pixels every ``step`` px along ``q`` and ``values`` (k, m) interpolated with them."""
-    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))]
+    s = arc_length(q)
     if s[-1] <= 0:
         return q[:1], values[:1]
     si = np.linspace(0.0, s[-1], max(2, int(np.ceil(s[-1] / step)) + 1))

@@ -48,7 +48,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from inspection.weld.camera import Camera, undistort_pixels
-from inspection.weld.lifting._arrays import as_label_mask, unit
+from inspection.weld.lifting._arrays import arc_length, as_label_mask, unit
 from inspection.weld.lifting.alignment import (
     AlignmentSettings,
     CadPose,
@@ -1110,7 +1110,7 @@ def crossing_chains(
         if len(p) < 2:
             inner.append(None)
             continue
-        s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]
+        s = arc_length(p)
         margin = end_px + float(np.median(c.half_width_px))
         keep = (s > margin) & (s < s[-1] - margin)
         inner.append((p[keep], np.asarray(c.half_width_px)[keep]) if keep.any() else None)
@@ -1157,7 +1157,7 @@ def separate_point_sets(
     info = []
     for st in sets:
         p = st.points_mm
-        s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))] if len(p) else p
+        s = arc_length(p)
         info.append((cKDTree(p) if len(p) else None, s))
     for i in range(len(sets)):
         for j in range(i + 1, len(sets)):
