@@ -61,6 +61,7 @@ __all__ = [
     "camera_response",
     "default_materials",
     "render_view",
+    "visible_points",
 ]
 
 BACKGROUND, SCRATCH, MISSING_WELD = 0, 1, 2
@@ -509,6 +510,49 @@ def _segment_distance(
     return best_d, best_a, best_tau, best_f
 
 
+#: How far (mm) in front of a centre-line point the first hit of its camera ray may lie
+#: for the point to count as visible (hits are exact to ~1e-12 mm; the centre lines lie on
+#: the flat triangles, so this only absorbs their sampling).
+VISIBLE_TOLERANCE_MM = 0.05
+
+
+def visible_points(
+    mesh: trimesh.Trimesh, intersector: Any, camera: Camera, points_mm: Any
+) -> np.ndarray:
+    """Whether each surface point is seen by the camera: nothing lies in front of it.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    intersector : trimesh.ray.ray_pyembree.RayMeshIntersector
+        An Embree scene of ``mesh``.
+    camera : Camera
+    points_mm : (k, 3) float
+        Points on the surface of ``mesh``, module frame.
+
+    Returns
+    -------
+    (k,) bool
+        True where the first hit of the ray from the camera centre towards the point lies
+        no more than ``VISIBLE_TOLERANCE_MM`` before it (a point on a face turned away
+        from the camera, or behind an edge, is not visible).
+    """
+    pts = np.asarray(points_mm, dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        return np.zeros(0, dtype=bool)
+    c = np.asarray(camera.center, dtype=np.float64)
+    d = pts - c
+    dist = np.linalg.norm(d, axis=1)
+    d = d / np.maximum(dist, 1e-12)[:, None]
+    tri = intersector.intersects_first(np.broadcast_to(c, d.shape), d)
+    out = np.zeros(len(pts), dtype=bool)
+    hit = tri >= 0
+    if hit.any():
+        t = _exact_hits(mesh, tri[hit], c, d[hit])[0]
+        out[hit] = t >= dist[hit] - VISIBLE_TOLERANCE_MM
+    return out
+
+
 def _near_overlay(
     overlay: Overlay,
     radius_mm: float,
@@ -518,12 +562,16 @@ def _near_overlay(
     nrm: np.ndarray,
     view: np.ndarray,
     rho: np.ndarray,
+    visible: np.ndarray | None = None,
 ) -> _Near | None:
     """The hits within ``radius_mm`` (or half a pixel footprint) of an overlay's centre line.
 
     ``rho`` is the pixel footprint (mm) on a fronto-parallel surface at each hit; across
     the line it is stretched by the obliquity of the view, so that a line seen at grazing
-    incidence still covers the pixels it crosses.
+    incidence still covers the pixels it crosses. ``visible`` (k,) bool, which centre-line
+    points the camera sees (:func:`visible_points`), keeps that grazing rule to the parts
+    of the line in view: where the line runs on a face hidden behind an edge, the pixels
+    next to the edge see the surface there, not the line.
     """
     pix, px = _candidate_pixels(overlay, radius_mm + 3.0 * float(rho.max()), camera)
     cand = pixel_of_hit[pix]
@@ -565,6 +613,9 @@ def _near_overlay(
         _, i2 = cKDTree(lp).query(P, k=1)
         d2 = _segment_distance(P, lp, i2)[0]
         line = (d2 <= 0.5) & (dist <= radius_mm + np.maximum(3.0 * foot, 1.0))
+        if visible is not None:
+            # the nearest centre-line point (either end of its segment) must be in view
+            line &= visible[seg] | visible[seg + 1]
     within = (dist <= radius_mm + 0.5 * foot) | line
     if not within.any():
         return None
@@ -684,7 +735,8 @@ def render_view(
     mask = np.zeros(len(hit_pix), np.uint8)
     instance = np.zeros(len(hit_pix), np.int16)
     for ov in scene.beads:
-        near = _near_overlay(ov, 0.8 * ov.width_mm, camera, pixel_of_hit, pos, nrm, view, rho)
+        seen = visible_points(mesh, ray, camera, ov.points_mm)
+        near = _near_overlay(ov, 0.8 * ov.width_mm, camera, pixel_of_hit, pos, nrm, view, rho, seen)
         if near is not None:
             _draw_bead(
                 ov,
@@ -699,7 +751,8 @@ def render_view(
     groove_tilt = np.zeros((len(hit_pix), 3), np.float32)
     groove_albedo = np.zeros(len(hit_pix), np.float32)
     for ov in scene.scratches:
-        near = _near_overlay(ov, 0.5 * ov.width_mm, camera, pixel_of_hit, pos, nrm, view, rho)
+        seen = visible_points(mesh, ray, camera, ov.points_mm)
+        near = _near_overlay(ov, 0.5 * ov.width_mm, camera, pixel_of_hit, pos, nrm, view, rho, seen)
         if near is None:
             continue
         i = near.hits
