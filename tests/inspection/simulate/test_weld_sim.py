@@ -244,3 +244,77 @@ def test_dot_images_are_found_by_opencv_where_the_camera_puts_the_dots(station):
         assert np.median(err) < 0.3 and err.max() < 1.0, key
     for key, pose in fixture.items():
         np.testing.assert_allclose(pose["R"], truth[key]["R"])
+
+
+def _hidden_side_scratch(cad):
+    """A scratch on busbar_4's top that runs over its +x edge and down the side face
+    there, which faces away from both cameras (they sit near x = 100 mm). The hidden
+    stretch ends 0.9 mm above the housing, so no pixel of the housing lies within the
+    scratch's footprint; the old line rule (hits within 1 mm) labelled some."""
+    side = np.flatnonzero(np.asarray(cad.face_names) == "busbar_4_side")[0]
+    tri = np.flatnonzero(np.asarray(cad.triangle_face) == side)
+    v = cad.mesh.vertices[cad.mesh.faces[tri]].reshape(-1, 3)
+    x1, z0, z1 = v[:, 0].max(), v[:, 2].min(), v[:, 2].max()
+    top = np.column_stack(
+        [np.linspace(x1 - 6.0, x1 - 0.2, 117), np.full(117, 30.0), np.full(117, z1)]
+    )
+    down = np.linspace(0.0, 1.0, 201)
+    hidden = np.column_stack(
+        [np.full(201, x1), 30.0 - 10.0 * down, z1 - 0.1 - (z1 - z0 - 0.9) * down]
+    )
+    return top, hidden
+
+
+def test_visible_points_sees_the_busbar_top_not_the_side_turned_away(station):
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    from inspection.simulate.weld_render import visible_points
+
+    cad = station.cad
+    top, hidden = _hidden_side_scratch(cad)
+    ray = RayMeshIntersector(cad.mesh)
+    for name in ("top", "edge"):
+        cam = station.cameras[name]
+        assert visible_points(cad.mesh, ray, cam, top).all()
+        assert not visible_points(cad.mesh, ray, cam, hidden).any()
+    # a point under the busbar is hidden, empty input gives an empty answer
+    under = [[top[0, 0], 30.0, top[0, 2] - 1.0]]
+    assert not visible_points(cad.mesh, ray, station.cameras["top"], under).any()
+    assert visible_points(cad.mesh, ray, station.cameras["top"], np.zeros((0, 3))).shape == (0,)
+
+
+def test_scratch_on_a_hidden_face_is_not_drawn_beyond_the_edge(station):
+    """Masks are occlusion-aware: a pixel next to the busbar's edge sees the surface
+    there, so the part of a scratch on the face behind that edge labels no pixel (the
+    grazing-incidence line rule used to label pixels up to 1 mm from the line)."""
+    from inspection.simulate.weld import _face_materials
+    from inspection.simulate.weld_render import (
+        Overlay,
+        Scene,
+        camera_rays,
+        default_materials,
+        render_view,
+    )
+
+    cad = station.cad
+    top, hidden = _hidden_side_scratch(cad)
+    line = np.vstack([top, hidden])
+    scene = Scene(
+        face_materials=_face_materials(cad, default_materials()),
+        beads=(),
+        scratches=(Overlay("scratch", line, 0.3, 0, contrast=0.3),),
+        screws=(),
+        lighting=station.lighting,
+    )
+    for name in ("top", "edge"):
+        cam = station.cameras[name]
+        view = render_view(cad.mesh, cad.triangle_face, cam, scene)
+        ys, xs = np.nonzero(view.mask == 1)
+        assert len(ys) > 0  # the visible stretch on the busbar top is drawn
+        c, dirs = camera_rays(cam)
+        d = dirs[ys * cam.image_size[0] + xs]
+        hit = c + (view.depth_mm[ys, xs] / (d @ cam.R[2]))[:, None] * d
+        to_line = np.min(np.linalg.norm(hit[:, None, :] - line[None, :, :], axis=2), axis=1)
+        rho = view.depth_mm[ys, xs] / cam.K[0, 0]  # pixel footprint, mm
+        # every labelled pixel sees the scratch's footprint (half width + the pixel's)
+        assert (to_line <= 0.15 + 2.0 * rho).all(), name
