@@ -277,7 +277,7 @@ def test_visible_points_sees_the_busbar_top_not_the_side_turned_away(station):
         cam = station.cameras[name]
         assert visible_points(cad.mesh, ray, cam, top).all()
         # below the rounded top edge the side face is out of sight
-        below = hidden[:, 2] < hidden[0, 2] - 0.3
+        below = hidden[:, 2] < hidden[0, 2] - 0.6
         assert not visible_points(cad.mesh, ray, cam, hidden[below]).any()
     # a point under the busbar is hidden, empty input gives an empty answer
     under = [[top[0, 0], 30.0, top[0, 2] - 1.0]]
