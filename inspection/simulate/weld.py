@@ -20,10 +20,12 @@ depth, face ids and hit points.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import trimesh
 
 from inspection.simulate.weld_defects import (
     SeamTrack,
@@ -43,6 +45,7 @@ from inspection.simulate.weld_render import (
     SpotLight,
     default_materials,
     render_view,
+    visible_points,
 )
 from inspection.weld.cad import AsBuiltModule, ModuleCad, as_built, make_module_cad, random_pose
 from inspection.weld.camera import Camera, look_at, rotation_from_rvec, rvec_from_rotation
@@ -377,6 +380,10 @@ class SimulatedCapture:
     visible_in : dict of str to list of str
         Per defect id, the cameras whose mask shows it.
     as_built : AsBuiltModule
+    in_view_mm : dict of str to float
+        Per defect id, the length of its centre line that at least one camera sees
+        (:func:`in_view_length`); less than its length where it runs onto a face hidden
+        from both (behind an edge, or turned away).
     """
 
     capture_id: str
@@ -385,6 +392,7 @@ class SimulatedCapture:
     defects: tuple[TruthDefect, ...]
     visible_in: dict[str, list[str]] = field(default_factory=dict)
     as_built: AsBuiltModule | None = None
+    in_view_mm: dict[str, float] = field(default_factory=dict)
 
     def labels_dict(
         self,
@@ -407,7 +415,11 @@ class SimulatedCapture:
             "capture_id": self.capture_id,
             "masks": dict(masks),
             "defects": [
-                d.to_label_dict(self.visible_in.get(d.defect_id, [])) for d in self.defects
+                d.to_label_dict(
+                    self.visible_in.get(d.defect_id, []),
+                    in_view_length_mm=self.in_view_mm.get(d.defect_id),
+                )
+                for d in self.defects
             ],
             "capture_kind": self.kind,
         }
@@ -607,4 +619,30 @@ def simulate_capture(
         visible[d.defect_id] = [
             name for name, v in views.items() if v.defect_pixels(len(defects))[k] > 0
         ]
-    return SimulatedCapture(capture_id, kind, views, tuple(defects), visible, module)
+    in_view = in_view_length(module.cad.mesh, list(station.cameras.values()), defects)
+    return SimulatedCapture(
+        capture_id, kind, views, tuple(defects), visible, module, in_view_mm=in_view
+    )
+
+
+def in_view_length(
+    mesh: trimesh.Trimesh, cameras: Sequence[Camera], defects: Sequence[TruthDefect]
+) -> dict[str, float]:
+    """Length (mm) of each defect's centre line that at least one camera sees.
+
+    A segment of the dense centre line counts when both its ends are visible in some
+    camera (:func:`inspection.simulate.weld_render.visible_points`: nothing in front of
+    the point). Returns ``{defect_id: mm}``.
+    """
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    ray = RayMeshIntersector(mesh)
+    out: dict[str, float] = {}
+    for d in defects:
+        pts = np.asarray(d.dense_mm, dtype=np.float64)
+        seen = np.zeros(len(pts), dtype=bool)
+        for cam in cameras:
+            seen |= visible_points(mesh, ray, cam, pts)
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        out[d.defect_id] = float(seg[seen[:-1] & seen[1:]].sum())
+    return out

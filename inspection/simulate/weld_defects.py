@@ -107,7 +107,10 @@ class TruthDefect:
         )
 
     def to_label_dict(
-        self, visible_in: list[str] | None = None, decimals: int = 4
+        self,
+        visible_in: list[str] | None = None,
+        decimals: int = 4,
+        in_view_length_mm: float | None = None,
     ) -> dict[str, Any]:
         """The archive-v1 labels.json ``defects`` entry (plus documented extra fields)."""
         out: dict[str, Any] = {
@@ -122,6 +125,8 @@ class TruthDefect:
             out["seam_id"] = self.seam_id
         if visible_in is not None:
             out["visible_in"] = list(visible_in)
+        if in_view_length_mm is not None:
+            out["in_view_length_mm"] = round(float(in_view_length_mm), 3)
         return out
 
 

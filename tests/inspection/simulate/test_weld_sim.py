@@ -320,3 +320,22 @@ def test_scratch_on_a_hidden_face_is_not_drawn_beyond_the_edge(station):
         rho = view.depth_mm[ys, xs] / cam.K[0, 0]  # pixel footprint, mm
         # every labelled pixel sees the scratch's footprint (half width + the pixel's)
         assert (to_line <= 0.15 + 2.0 * rho).all(), name
+
+
+def test_in_view_length_leaves_out_the_stretch_behind_the_edge(station, capture):
+    from inspection.simulate.weld import in_view_length
+    from inspection.simulate.weld_defects import TruthDefect, polyline_length
+
+    cad = station.cad
+    top, hidden = _hidden_side_scratch(cad)
+    line = np.vstack([top, hidden])
+    d = TruthDefect("d1", "scratch", line, line, 0.3, ("busbar_4", "busbar_4_side"))
+    got = in_view_length(cad.mesh, list(station.cameras.values()), [d])["d1"]
+    # the stretch on the busbar top, and at most the sliver just below its rounded edge
+    sliver = hidden[hidden[:, 2] >= hidden[0, 2] - 0.6]
+    assert polyline_length(top) <= got <= polyline_length(top) + polyline_length(sliver) + 0.3
+    assert got < 0.75 * polyline_length(line)
+    # the simulated labels carry it, equal to the length where the whole defect is in view
+    labels = capture.labels_dict({"top": "top_mask.png", "edge": "edge_mask.png"})
+    for entry in labels["defects"]:
+        assert 0.0 <= entry["in_view_length_mm"] <= entry["length_mm"] + 1e-6
