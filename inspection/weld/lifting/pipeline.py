@@ -74,6 +74,7 @@ from inspection.weld.lifting.fusion import (
 from inspection.weld.lifting.guided import seam_guides
 from inspection.weld.lifting.projection import epipolar_fundamental
 from inspection.weld.lifting.raycast import CadSurface, RayHits
+from inspection.weld.lifting.rims import snap_to_rims
 from inspection.weld.lifting.skeleton import PixelChain, SkeletonSettings, mask_chains
 from inspection.weld.lifting.triangulation import triangulate_points, triangulation_angle
 from inspection.weld.lifting.uncertainty import (
@@ -272,6 +273,11 @@ class LiftingSettings:
         corrects the calibration with it; with fewer such captures in the archive, or 0,
         the file's calibration is used as it is. Done by the caller that reads the
         archive (``linesight.weld_inspector.station_offsets``).
+    rim_reach_mm, rim_jump_mm : float
+        Chain pixels whose rays pass within ``rim_reach_mm`` (at the hit's distance) of
+        the rim of a nearer surface that steps ``rim_jump_mm`` or more off their hit's
+        tangent plane are seen on that rim (:mod:`.rims`); ``rim_reach_mm = 0`` casts
+        each ray alone.
     """
 
     method: str = "hybrid"
@@ -317,6 +323,8 @@ class LiftingSettings:
     alignment: AlignmentSettings = field(default_factory=AlignmentSettings)
     station_check_captures: int = 30
     aligned_residual_sigma_mm: float = 0.1
+    rim_reach_mm: float = 0.3
+    rim_jump_mm: float = 0.5
 
     def __post_init__(self) -> None:
         if self.method not in LIFTING_METHODS:
@@ -495,15 +503,43 @@ def extract_chains(
             guide_search_mm=settings.search_radius_mm,
             cap_scale=foreshortening(v.camera, surface) if settings.foreshortened_caps else None,
         )
-        hits = [surface.cast_from_camera(c.pixels, v.camera) for c in chains]
         pose = v.cad_pose
+
+        def nominal(px: np.ndarray, cam: Camera = v.camera) -> RayHits:
+            return surface.cast_from_camera(px, cam)
+
+        def aligned(px: np.ndarray, cam: Camera = v.camera, pose: Any = pose) -> RayHits:
+            return posed_hits(surface, px, cam, pose)
+
+        body = surface.triangle_body
+        hits = [_rim_hits(nominal, c.pixels, v.camera, body, settings) for c in chains]
         posed = (
             hits
             if pose is None
-            else [posed_hits(surface, c.pixels, v.camera, pose) for c in chains]
+            else [_rim_hits(aligned, c.pixels, v.camera, body, settings) for c in chains]
         )
         out.append(ViewChains(name, v.camera, chains, hits, posed, pose))
     return out
+
+
+def _rim_hits(
+    cast: Any, pixels: np.ndarray, camera: Camera, body: np.ndarray, settings: LiftingSettings
+) -> RayHits:
+    """``cast(pixels)``, rays just beyond an occluding edge moved onto its rim
+    (:func:`~inspection.weld.lifting.rims.snap_to_rims`)."""
+    hits = cast(pixels)
+    if settings.rim_reach_mm <= 0:
+        return hits
+    return snap_to_rims(
+        cast,
+        pixels,
+        hits,
+        camera,
+        body,
+        reach_mm=settings.rim_reach_mm,
+        jump_mm=settings.rim_jump_mm,
+        ordered=True,
+    )[0]
 
 
 def foreshortening(

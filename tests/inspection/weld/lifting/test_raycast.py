@@ -110,3 +110,95 @@ def test_seams_are_kept_on_the_surface_object():
         seams=[CadSeam("S1", np.array([[1.0, 1.0, 0.0], [5.0, 1.0, 0.0]]), 2.0)],
     )
     assert s.seams[0].seam_id == "S1" and s.seams[0].polyline_mm.shape == (2, 3)
+
+
+# --------------------------------------------------------------------------- rims
+def _rim_scene():
+    from tests.inspection.weld.lifting.scene import BUSBAR_HI, make_camera, module_surface
+
+    surface = module_surface()
+    camera = make_camera("top", 15.0, dist=(0.0, 0.0, 0.0, 0.0, 0.0))
+    return surface, camera, BUSBAR_HI
+
+
+def test_snap_to_rims_moves_a_ray_past_a_busbar_edge_onto_its_rim():
+    from inspection.weld.camera import project_points
+    from inspection.weld.lifting.rims import snap_to_rims
+
+    surface, camera, hi = _rim_scene()
+    x1, top = hi[0], hi[2]  # the busbar's +x edge, 2 mm above the box top
+
+    def cast(px):
+        return surface.cast_from_camera(px, camera)
+
+    # the camera sits at x = 50 mm: the busbar's +x side faces away, its top edge occludes
+    # the box top beyond it. A ray 0.15 mm past the rim lands there, 2 mm lower.
+    beyond = np.array([x1 + 0.15 + 2.0 * (x1 - 50.0) / 290.0, 8.0, top - 2.0])
+    pts = np.array([beyond, [x1 + 5.0, 8.0, top - 2.0], [60.0, 8.0, top], [50.0, 0.0, 30.0]])
+    px = project_points(pts, camera)
+    hits = cast(px)
+    np.testing.assert_allclose(hits.points_mm[0], beyond, atol=0.02)  # on the box top
+    out, snapped = snap_to_rims(cast, px, hits, camera, surface.triangle_body, reach_mm=0.4)
+    assert snapped.tolist() == [True, False, False, False]
+    # the point is on its own ray, at the rim's depth: within the reach of the edge line
+    p = out.points_mm[0]
+    assert abs(p[2] - top) < 0.3 and abs(p[0] - x1) < 0.4
+    assert surface.face_names[surface.triangle_face[out.triangle_ids[0]]] == "busbar"
+    ray = (beyond - camera.center) / np.linalg.norm(beyond - camera.center)
+    np.testing.assert_allclose(np.cross(p - camera.center, ray), 0.0, atol=1e-6)
+    assert out.cos_incidence[0] == pytest.approx(abs(ray @ out.normals[0]))
+    for k in (1, 2, 3):  # far from edges, on the busbar, on the front face at grazing
+        np.testing.assert_array_equal(out.points_mm[k], hits.points_mm[k])
+    # reach 0 casts each ray alone
+    assert not snap_to_rims(cast, px, hits, camera, surface.triangle_body, reach_mm=0.0)[1].any()
+
+
+def test_snap_to_rims_keeps_the_housing_in_front_of_a_busbar_face():
+    """A concave corner: the busbar's front face stands on the box top. A ray landing on
+    the box just in front of that face has neighbours that hit the face, nearer to the
+    camera and on another part, but its hit lies in front of the face: kept."""
+    from inspection.weld.camera import project_points
+    from inspection.weld.lifting.rims import snap_to_rims
+
+    surface, camera, hi = _rim_scene()
+    from tests.inspection.weld.lifting.scene import BUSBAR_LO
+
+    front = np.array([[45.0, BUSBAR_LO[1] - d, BUSBAR_LO[2]] for d in (0.05, 0.15, 0.3)])
+    px = project_points(front, camera)
+
+    def cast(q):
+        return surface.cast_from_camera(q, camera)
+
+    hits = cast(px)
+    np.testing.assert_allclose(hits.points_mm, front, atol=0.02)
+    _, snapped = snap_to_rims(cast, px, hits, camera, surface.triangle_body, reach_mm=0.6)
+    assert not snapped.any()
+
+
+def test_snap_to_rims_on_a_chain_moves_only_runs_that_go_on_on_the_rims_part():
+    """Ordered pixels: a run of rim pixels moves only where the chain goes on, next to it,
+    on the part it would move onto (a scratch over the busbar's edge), not where the chain
+    runs on the box top beside the busbar (a scratch there stays there)."""
+    from inspection.weld.camera import project_points
+    from inspection.weld.lifting.rims import snap_to_rims
+
+    surface, camera, hi = _rim_scene()
+    x1, top = hi[0], hi[2]
+
+    def cast(px):
+        return surface.cast_from_camera(px, camera)
+
+    lean = 2.0 * (x1 - 50.0) / 290.0  # how far past the rim a ray lands on the box top
+    on_bar = [[x1 - 1.0 + 0.2 * q, 8.0, top] for q in range(4)]  # up to the edge
+    past = [[x1 + 0.1 + lean + 0.02 * q, 8.0 - 0.2 * q, top - 2.0] for q in range(4)]
+    on_box = [[x1 + 3.0 + 0.2 * q, 8.0, top - 2.0] for q in range(4)]  # away from the edge
+    for chain, moves in ((on_bar + past, True), (on_box[::-1] + past[::-1], False)):
+        px = project_points(np.array(chain), camera)
+        hits = cast(px)
+        _, snapped = snap_to_rims(
+            cast, px, hits, camera, surface.triangle_body, reach_mm=0.3, ordered=True
+        )
+        rim = slice(4, 8)
+        assert snapped[rim].all() == moves and not snapped[:4].any()
+        unordered = snap_to_rims(cast, px, hits, camera, surface.triangle_body, reach_mm=0.3)
+        assert unordered[1][rim].all()
