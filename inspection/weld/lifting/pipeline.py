@@ -275,9 +275,10 @@ class LiftingSettings:
         archive (``linesight.weld_inspector.station_offsets``).
     rim_reach_mm, rim_jump_mm : float
         Chain pixels whose rays pass within ``rim_reach_mm`` (at the hit's distance) of
-        the rim of a nearer surface that steps ``rim_jump_mm`` or more off their hit's
-        tangent plane are seen on that rim (:mod:`.rims`); ``rim_reach_mm = 0`` casts
-        each ray alone.
+        the rim of another part that lies ``rim_jump_mm`` or more nearer to the camera
+        (a step along the ray between neighbouring rays) are seen on that rim, where the
+        chain goes on on that part (:mod:`.rims`); ``rim_reach_mm = 0`` casts each ray
+        alone.
     """
 
     method: str = "hybrid"
