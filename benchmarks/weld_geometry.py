@@ -85,6 +85,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--method", default="hybrid", choices=["hybrid", "baseline"])
     p.add_argument("--no-images", action="store_true", help="masks only: no CAD alignment")
+    p.add_argument(
+        "--rim-reach-mm",
+        type=float,
+        default=LiftingSettings.rim_reach_mm,
+        help="rays past an occluding rim (docs/lifting.md); 0 times the stage without it",
+    )
     args = p.parse_args(argv)
     images = args.method == "hybrid" and not args.no_images
 
@@ -93,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"simulating {args.captures} full-size captures into {root} ...", flush=True)
         simulate_weld_archive(root, captures=args.captures, seed=args.seed, size=FULL, jobs=2)
     archive = Archive(root)
-    settings = LiftingSettings(method=args.method)
+    settings = LiftingSettings(method=args.method, rim_reach_mm=args.rim_reach_mm)
     rows = []
     surfaces: dict[str, CadSurface] = {}
     for ref in archive.capture_refs():
@@ -162,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     sizes = sorted({f"{r[1][0]}x{r[1][1]}" for r in rows})
     print()
     print(
-        f"geometry stage ({args.method}{', CAD aligned to the images' if images else ''}), "
+        f"geometry stage ({args.method}{', CAD aligned to the images' if images else ''}, "
+        f"rim_reach_mm {settings.rim_reach_mm:g}), "
         f"{len(rows)} defective captures at {', '.join(sizes)}, median of {args.repeats} runs each:"
     )
     print(

@@ -17,7 +17,8 @@ pixel's ray passes just beyond that part's rim: its point becomes the point of i
 ray at that nearer hit's distance, on that hit's triangle. At a concave corner (a busbar's
 face standing on the housing, seen from the side it faces) the walk climbs the face
 continuously and nothing moves; smooth bends and fillets belong to one part and never
-count. Pixels away from occluding edges keep their hits.
+count. Pixels away from occluding edges keep their hits; only those whose eight rays at
+the full reach do not all land on their own part are walked (a screening cast).
 """
 
 from __future__ import annotations
@@ -93,14 +94,23 @@ def snap_to_rims(
         return hits, snapped
     idx = np.flatnonzero(ok)
     f = float(np.mean(np.diag(camera.K)[:2]))
-    reach_px = np.maximum(reach_mm * f / hits.distance_mm[idx], 0.5)
+    body = np.asarray(triangle_body, dtype=np.int64)
     k, m = len(_DIRECTIONS), int(samples)
+    # screening: only where a walk's far end leaves the centre hit's part (or the mesh)
+    # can it have stepped onto another part; most chain pixels are nowhere near a rim
+    reach_px = np.maximum(reach_mm * f / hits.distance_mm[idx], 0.5)
+    ends = cast((px[idx, None, :] + reach_px[:, None, None] * _DIRECTIONS[None]).reshape(-1, 2))
+    end_body = np.where(ends.hit, body[np.maximum(ends.triangle_ids, 0)], -1).reshape(-1, k)
+    near_rim = (end_body != body[hits.triangle_ids[idx]][:, None]).any(axis=1)
+    idx = idx[near_rim]
+    if len(idx) == 0:
+        return hits, snapped
+    reach_px = reach_px[near_rim]
     frac = np.arange(1, m + 1) / m
     offsets = _DIRECTIONS[:, None, :] * frac[None, :, None]  # (k, m, 2)
     probe = (px[idx, None, None, :] + reach_px[:, None, None, None] * offsets[None]).reshape(-1, 2)
     near = cast(probe)
     X, t0 = hits.points_mm[idx], hits.distance_mm[idx]
-    body = np.asarray(triangle_body, dtype=np.int64)
     b0 = body[hits.triangle_ids[idx]]
     t_walk = np.where(near.hit, near.distance_mm, np.nan).reshape(-1, k, m)
     b_walk = np.where(near.hit, body[np.maximum(near.triangle_ids, 0)], -1).reshape(-1, k, m)

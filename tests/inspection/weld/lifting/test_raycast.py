@@ -202,3 +202,32 @@ def test_snap_to_rims_on_a_chain_moves_only_runs_that_go_on_on_the_rims_part():
         assert snapped[rim].all() == moves and not snapped[:4].any()
         unordered = snap_to_rims(cast, px, hits, camera, surface.triangle_body, reach_mm=0.3)
         assert unordered[1][rim].all()
+
+
+def test_snap_to_rims_walks_only_pixels_whose_neighbourhood_leaves_their_part():
+    """The screening cast: a pixel whose eight rays at the full reach all land on its own
+    part costs eight rays, not the whole walk; a pixel by the rim is walked and moved."""
+    from inspection.weld.camera import project_points
+    from inspection.weld.lifting.rims import snap_to_rims
+
+    surface, camera, hi = _rim_scene()
+    x1, top = hi[0], hi[2]
+    cast_sizes: list[int] = []
+
+    def cast(px):
+        cast_sizes.append(len(px))
+        return surface.cast_from_camera(px, camera)
+
+    far = np.array([[x1 + 5.0 + 0.3 * q, 8.0, top - 2.0] for q in range(5)])  # box top
+    beyond = np.array([[x1 + 0.15 + 2.0 * (x1 - 50.0) / 290.0, 8.0, top - 2.0]])
+    px = project_points(far, camera)
+    hits = cast(px)
+    cast_sizes.clear()
+    _, snapped = snap_to_rims(cast, px, hits, camera, surface.triangle_body, reach_mm=0.3)
+    assert not snapped.any() and cast_sizes == [8 * len(far)]
+    px = project_points(np.vstack([far, beyond]), camera)
+    hits = cast(px)
+    cast_sizes.clear()
+    _, snapped = snap_to_rims(cast, px, hits, camera, surface.triangle_body, reach_mm=0.3)
+    assert snapped.tolist() == [False] * len(far) + [True]
+    assert cast_sizes == [8 * (len(far) + 1), 8 * 6]  # screening, then one pixel's walk
