@@ -332,6 +332,10 @@ class LiftingSettings:
             raise ValueError(
                 f"unknown lifting method {self.method!r}; valid: {list(LIFTING_METHODS)}"
             )
+        if not self.rim_reach_mm >= 0:
+            raise ValueError(f"rim_reach_mm must be >= 0 (0 = off), got {self.rim_reach_mm!r}")
+        if not self.rim_jump_mm > 0:
+            raise ValueError(f"rim_jump_mm must be > 0, got {self.rim_jump_mm!r}")
 
     @classmethod
     def from_weld_settings(cls, weld: Mapping[str, Any]) -> LiftingSettings:

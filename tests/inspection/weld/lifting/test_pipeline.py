@@ -141,6 +141,14 @@ def test_settings_from_the_weld_table():
         LiftingSettings.from_weld_settings({"lifting_params": {"bogus": 1}})
     with pytest.raises(ValueError, match="skeleton"):
         LiftingSettings.from_weld_settings({"lifting_params": {"skeleton": {"nope": 1}}})
+    assert (
+        LiftingSettings.from_weld_settings({"lifting_params": {"rim_reach_mm": 0}}).rim_reach_mm
+        == 0
+    )
+    with pytest.raises(ValueError, match="rim_reach_mm must be >= 0"):
+        LiftingSettings.from_weld_settings({"lifting_params": {"rim_reach_mm": -0.1}})
+    with pytest.raises(ValueError, match="rim_jump_mm must be > 0"):
+        LiftingSettings(rim_jump_mm=0.0)
 
 
 def test_order_along_curve_and_fusion_of_two_noisy_copies():
