@@ -48,7 +48,13 @@ from inspection.simulate.weld_render import (
     visible_points,
 )
 from inspection.weld.cad import AsBuiltModule, ModuleCad, as_built, make_module_cad, random_pose
-from inspection.weld.camera import Camera, look_at, rotation_from_rvec, rvec_from_rotation
+from inspection.weld.camera import (
+    Camera,
+    look_at,
+    project_points,
+    rotation_from_rvec,
+    rvec_from_rotation,
+)
 
 __all__ = [
     "CAPTURE_MIX",
@@ -630,9 +636,10 @@ def in_view_length(
 ) -> dict[str, float]:
     """Length (mm) of each defect's centre line that at least one camera sees.
 
-    A segment of the dense centre line counts when both its ends are visible in some
-    camera (:func:`inspection.simulate.weld_render.visible_points`: nothing in front of
-    the point). Returns ``{defect_id: mm}``.
+    A segment of the dense centre line counts when both its ends are seen by one camera:
+    inside its frame (raw pixel coordinates, distortion included) and visible
+    (:func:`inspection.simulate.weld_render.visible_points`: nothing in front of the
+    point). Returns ``{defect_id: mm}``.
     """
     from trimesh.ray.ray_pyembree import RayMeshIntersector
 
@@ -642,7 +649,10 @@ def in_view_length(
         pts = np.asarray(d.dense_mm, dtype=np.float64)
         seen = np.zeros(len(pts), dtype=bool)
         for cam in cameras:
-            seen |= visible_points(mesh, ray, cam, pts)
+            uv = project_points(pts, cam)
+            w, h = cam.image_size
+            in_frame = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+            seen |= in_frame & visible_points(mesh, ray, cam, pts)
         seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         out[d.defect_id] = float(seg[seen[:-1] & seen[1:]].sum())
     return out

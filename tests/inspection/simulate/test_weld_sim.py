@@ -322,6 +322,30 @@ def test_scratch_on_a_hidden_face_is_not_drawn_beyond_the_edge(station):
         assert (to_line <= 0.15 + 2.0 * rho).all(), name
 
 
+def test_in_view_length_leaves_out_the_stretch_outside_the_frame(station):
+    """A stretch no camera's frame holds is not in view: with the top camera's frame cut
+    off (its width reduced, K kept) where the line's projection passes its middle, only
+    the part projected inside counts."""
+    import dataclasses
+
+    from inspection.simulate.weld import in_view_length
+    from inspection.simulate.weld_defects import TruthDefect, polyline_length
+    from inspection.weld.camera import project_points
+
+    cad = station.cad
+    top, _ = _hidden_side_scratch(cad)
+    cam = station.cameras["top"]
+    d = TruthDefect("d1", "scratch", top, top, 0.3, ("busbar_4",))
+    assert in_view_length(cad.mesh, [cam], [d])["d1"] == pytest.approx(polyline_length(top))
+    u = project_points(top, cam)[:, 0]
+    cut = int(np.floor(np.median(u)))
+    narrow = dataclasses.replace(cam, image_size=(cut, cam.image_size[1]))
+    inside = top[u < cut]
+    got = in_view_length(cad.mesh, [narrow], [d])["d1"]
+    assert 0.0 < got < 0.8 * polyline_length(top)
+    assert got == pytest.approx(polyline_length(inside), abs=0.3)
+
+
 def test_in_view_length_leaves_out_the_stretch_behind_the_edge(station, capture):
     from inspection.simulate.weld import in_view_length
     from inspection.simulate.weld_defects import TruthDefect, polyline_length
