@@ -7,9 +7,10 @@ Run from the repository root after ``linesight inspect`` and ``linesight evaluat
 ``linesight evaluate`` scores each record against the whole reference curve
 (metrics-v1). Where a defect runs onto a face that neither camera sees (a busbar side
 turned away from both), no method can measure that stretch, and the spec's length error
-and continuity count it against the lifting. Simulated labels carry
-``in_view_length_mm`` (docs/simulator-weld.md: the length of the curve at least one true
-camera sees), which lets this script separate the two: it reads
+and continuity count it against the lifting; so do stretches outside both cameras'
+frames. Simulated labels carry ``in_view_length_mm`` (docs/simulator-weld.md: the length
+of the curve at least one true camera has in its frame and sees), which lets this script
+separate the two ("partly hidden": hidden or out of frame): it reads
 ``INSPECT_OUT/evaluation/weld_3d_truths.csv`` and every ``labels.json`` of ARCHIVE and
 prints, for all truths, for those fully in view and for those partly hidden, the spec's
 mean length error and continuity recall, and for the partly hidden ones also the length
