@@ -388,8 +388,8 @@ class SimulatedCapture:
     as_built : AsBuiltModule
     in_view_mm : dict of str to float
         Per defect id, the length of its centre line that at least one camera sees
-        (:func:`in_view_length`); less than its length where it runs onto a face hidden
-        from both (behind an edge, or turned away).
+        (:func:`in_view_length`); less than its length where it runs out of both frames
+        or onto a face hidden from both (behind an edge, or turned away).
     """
 
     capture_id: str
@@ -636,8 +636,9 @@ def in_view_length(
 ) -> dict[str, float]:
     """Length (mm) of each defect's centre line that at least one camera sees.
 
-    A segment of the dense centre line counts when both its ends are seen by one camera:
-    inside its frame (raw pixel coordinates, distortion included) and visible
+    A segment of the dense centre line counts when both its ends are seen, each by some
+    camera: inside that camera's frame (raw pixel coordinates, distortion included) and
+    visible
     (:func:`inspection.simulate.weld_render.visible_points`: nothing in front of the
     point). Returns ``{defect_id: mm}``.
     """
