@@ -27,7 +27,7 @@ millimetre-level bounds". Here:
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -348,6 +348,9 @@ def fuse_curve(
     bridge_sigma_fraction: float = 0.1,
     max_chain_overlap_mm: float = 1.5,
     stub_max_mm: float = 0.0,
+    spur_max_mm: float = 0.0,
+    end_bridges: Sequence[tuple[PointSet, int, PointSet, int]] = (),
+    bridge_path: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> list[FusedCurve]:
     """Fuse the point sets of one defect into ordered, resampled polylines.
 
@@ -391,6 +394,23 @@ def fuse_curve(
         most of their points to earlier curves is dropped: the points of a
         chain that lie off its own curve (rays that grazed past an edge onto a face the
         defect is not on) are not a second defect (0: off; hybrid only).
+    spur_max_mm : float
+        A later curve shorter than this whose every chain has an end at a skeleton
+        junction (a non-free end) within 1 mm of a point an earlier curve took is a branch
+        of the skeleton off that curve (the medial axis of a wide blob where a defect
+        folds over an edge), not a second defect: dropped (0: off; hybrid only).
+    end_bridges : sequence of (PointSet, int, PointSet, int)
+        Pairs of points of two of ``sets`` (set, point index) joined on the chord like
+        the unseen stretches of ``bridge_max_mm``, whatever their distance: free ends
+        facing each other across a stretch no camera sees
+        (:func:`.hidden.hidden_end_bridges`). Pairs naming a set not in ``sets`` are
+        ignored. Their stretch is always filled as a bridge (``bridge_path``), however
+        short.
+    bridge_path : callable, optional
+        ``bridge_path(points (m, 3)) -> (m, 3)``: where points of a bridge's chord lie on
+        the surface (the closest CAD point). A bridge then runs over the surface, as the
+        defect does, instead of cutting through the part where it turns over an edge
+        (a chord over a right-angled edge is up to 30 % shorter). None: on the chord.
 
     Returns
     -------
@@ -409,9 +429,19 @@ def fuse_curve(
     probs = [s.probability for s in sets if s.probability is not None]
     tr = np.maximum(np.trace(C, axis1=1, axis2=2), 1e-12)
     out: list[FusedCurve] = []
+    taken: list[np.ndarray] = []  # the pooled points of each curve of ``out``
     used = np.zeros(len(P), dtype=bool)
     w = 1.0 / tr if weighted else np.ones(len(P))
     bridges = _bridge_pairs(sets, start, P, bridge_max_mm)
+    pos = {id(st): k for k, st in enumerate(sets)}
+    extra = [
+        (int(start[pos[id(sa)]]) + int(ia) % len(sa), int(start[pos[id(sb)]]) + int(ib) % len(sb))
+        for sa, ia, sb, ib in end_bridges
+        if id(sa) in pos and id(sb) in pos
+    ]
+    n_unseen = len(bridges)  # bridges[n_unseen:] are the end bridges
+    if extra:
+        bridges = np.vstack([bridges, np.asarray(extra, dtype=np.int64)])
     # Round after round: a cluster can hold a branch (two defects that touch, a side
     # scratch) that lies off the first spine; what no spine took is ordered again.
     for _ in range(max_rounds):
@@ -454,12 +484,17 @@ def fuse_curve(
                     for a, b in bridges
                     if part[a] and part[b]
                 ]
+                end_spans = [
+                    (float(min(s_all[a], s_all[b])), float(max(s_all[a], s_all[b])))
+                    for a, b in bridges[n_unseen:]
+                    if part[a] and part[b]
+                ]
                 if weighted and stub_max_mm > 0 and used_before.any():
                     ks = np.unique(member[idx])
                     spent = all(used_before[member == k].mean() > 0.5 for k in ks)
                     if spent and _length(P[idx][np.argsort(s_all[idx])]) < stub_max_mm:
                         continue
-                out += _bin_curve(
+                made = _bin_curve(
                     P[idx],
                     C[idx],
                     src[idx],
@@ -476,11 +511,51 @@ def fuse_curve(
                     probs,
                     spans,
                     bridge_sigma_fraction,
+                    end_spans,
+                    bridge_path,
                 )
+                out += made
+                taken += [idx] * len(made)
         if not progress:
             break
+    if weighted and spur_max_mm > 0 and len(out) > 1:
+        out, taken = _drop_spurs(out, taken, P, member, sets, spur_max_mm)
     out.sort(key=lambda c: -c.length_mm)
     return out
+
+
+def _drop_spurs(
+    curves: list[FusedCurve],
+    taken: list[np.ndarray],
+    P: np.ndarray,
+    member: np.ndarray,
+    sets: Sequence[PointSet],
+    spur_max_mm: float,
+    reach_mm: float = 1.0,
+) -> tuple[list[FusedCurve], list[np.ndarray]]:
+    """Curves shorter than ``spur_max_mm`` whose every chain has a non-free end (a
+    skeleton junction) within ``reach_mm`` of a point of a longer curve, removed."""
+    keep = []
+    for k, (c, idx) in enumerate(zip(curves, taken, strict=True)):
+        if c.length_mm >= spur_max_mm:
+            keep.append(k)
+            continue
+        longer = [t for m, t in enumerate(taken) if m != k and curves[m].length_mm > c.length_mm]
+        other = P[np.concatenate(longer)] if longer else np.zeros((0, 3))
+        if not len(other) or not all(
+            _ends_on(sets[j], other, reach_mm) for j in np.unique(member[idx])
+        ):
+            keep.append(k)
+    return [curves[k] for k in keep], [taken[k] for k in keep]
+
+
+def _ends_on(st: PointSet, taken: np.ndarray, reach_mm: float = 1.0) -> bool:
+    """Whether a non-free end of ``st`` lies within ``reach_mm`` of a point of ``taken``."""
+    for e, free in zip((0, -1), st.free_ends, strict=True):
+        near = len(taken) and np.min(np.linalg.norm(taken - st.points_mm[e], axis=1)) <= reach_mm
+        if not free and near:
+            return True
+    return False
 
 
 def _junction_cuts(
@@ -757,6 +832,8 @@ def _bin_curve(
     probs: list[float],
     bridge_spans: Sequence[tuple[float, float]] = (),
     bridge_sigma_fraction: float = 0.1,
+    end_spans: Sequence[tuple[float, float]] = (),
+    bridge_path: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> list[FusedCurve]:
     total = hi_s - lo_s
     nb = max(1, int(np.ceil(total / step - 1e-9)))
@@ -799,11 +876,13 @@ def _bin_curve(
     run = 0
     for k in range(nb):
         if filled[k]:
-            if cur and run > gap_bins:
+            if cur and run > 0:
                 s_a, s_b = sbar[cur[-1]], sbar[k]
-                if any(lo <= s_a + width and hi >= s_b - width for lo, hi in bridge_spans):
+                if _spanned(end_spans, s_a, s_b, width) or (
+                    run > gap_bins and _spanned(bridge_spans, s_a, s_b, width)
+                ):
                     bridged.append((cur[-1], k))
-                else:
+                elif run > gap_bins:
                     pieces.append(cur)
                     cur = []
             cur.append(k)
@@ -844,7 +923,7 @@ def _bin_curve(
         first = 1 if len(ks) >= 2 else 0
         pos = {int(k): i + first for i, k in enumerate(ks)}
         gaps = [(pos[i], pos[j]) for i, j in bridged if i in pos and j in pos]
-        Xk, Ck, srck = _fill_bridges(Xk, Ck, srck, gaps, step, bridge_sigma_fraction)
+        Xk, Ck, srck = _fill_bridges(Xk, Ck, srck, gaps, step, bridge_sigma_fraction, bridge_path)
         # Smooth the inner vertices lightly.
         if smoothing_bins > 0 and len(Xk) > 4:
             sm = gaussian_filter1d(Xk, smoothing_bins, axis=0, mode="nearest")
@@ -855,6 +934,11 @@ def _bin_curve(
     return out
 
 
+def _spanned(spans: Sequence[tuple[float, float]], s_a: float, s_b: float, width: float) -> bool:
+    """Whether one of ``spans`` (arc-length intervals) covers the gap from ``s_a`` to ``s_b``."""
+    return any(lo <= s_a + width and hi >= s_b - width for lo, hi in spans)
+
+
 def _fill_bridges(
     X: np.ndarray,
     C: np.ndarray,
@@ -862,10 +946,12 @@ def _fill_bridges(
     gaps: Sequence[tuple[int, int]],
     step: float,
     sigma_fraction: float,
+    path: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Vertices every ``step`` on the chord of each bridged gap ``(i, j)`` (vertex indices),
     with the covariances interpolated between its ends plus an isotropic
-    ``(sigma_fraction * chord length)^2``; sources from the nearer end."""
+    ``(sigma_fraction * chord length)^2``; sources from the nearer end. With ``path``,
+    every ``step / 4`` on the chord, each vertex moved by ``path`` (onto the surface)."""
     if not gaps:
         return X, C, src
     Xs, Cs, ss = [], [], []
@@ -875,10 +961,11 @@ def _fill_bridges(
         Cs.append(C[prev : i + 1])
         ss.append(src[prev : i + 1])
         g = float(np.linalg.norm(X[j] - X[i]))
-        n = int(np.ceil(g / step - 1e-9))
+        n = int(np.ceil(g / step - 1e-9)) * (4 if path is not None else 1)
         if n >= 2:
             f = (np.arange(1, n) / n)[:, None]
-            Xs.append(X[i] + f * (X[j] - X[i]))
+            chord = X[i] + f * (X[j] - X[i])
+            Xs.append(chord if path is None else np.asarray(path(chord), dtype=np.float64))
             extra = (sigma_fraction * g) ** 2 * np.eye(3)
             Cs.append((1 - f[:, :, None]) * C[i] + f[:, :, None] * C[j] + extra)
             ss.append(np.where(f[:, 0] < 0.5, src[i], src[j]))

@@ -72,6 +72,7 @@ from inspection.weld.lifting.fusion import (
     fuse_curve,
 )
 from inspection.weld.lifting.guided import seam_guides
+from inspection.weld.lifting.hidden import hidden_end_bridges
 from inspection.weld.lifting.projection import epipolar_fundamental
 from inspection.weld.lifting.raycast import CadSurface, RayHits
 from inspection.weld.lifting.rims import snap_to_rims
@@ -273,6 +274,21 @@ class LiftingSettings:
         corrects the calibration with it; with fewer such captures in the archive, or 0,
         the file's calibration is used as it is. Done by the caller that reads the
         archive (``linesight.weld_inspector.station_offsets``).
+    hidden_bridge_max_mm : float
+        Hybrid: two pieces of one defect whose free ends face each other at most this far
+        apart across a stretch of the CAD that no camera sees (a busbar side turned away
+        from both) are joined on the chord (:mod:`.hidden`; 0: off).
+    hidden_max_seen_share : float
+        The most of such a stretch (sampled on the CAD) that a camera may see: a gap the
+        cameras see and show no defect in separates two defects.
+    bridge_on_surface : bool
+        Hybrid: a bridge (an unseen stretch of a chain, a hidden gap) runs over the
+        nominal CAD's surface (each vertex at its closest CAD point), not on the chord
+        through the part where the defect turns over an edge.
+    spur_max_mm : float
+        Hybrid: a later piece of a fused cluster shorter than this, made of chains that
+        start at a skeleton junction on an earlier curve, is a branch of the skeleton, not
+        a second defect (:func:`.fusion.fuse_curve`; 0: off).
     rim_reach_mm, rim_jump_mm : float
         Chain pixels whose rays pass within ``rim_reach_mm`` (at the hit's distance) of
         the rim of another part that lies ``rim_jump_mm`` or more nearer to the camera
@@ -301,6 +317,10 @@ class LiftingSettings:
     bridge_sigma_fraction: float = 0.1
     max_chain_overlap_mm: float = 1.5
     stub_max_mm: float = 4.0
+    spur_max_mm: float = 3.0
+    hidden_bridge_max_mm: float = 6.0
+    bridge_on_surface: bool = True
+    hidden_max_seen_share: float = 0.25
     model_sigma_mm: float = 0.03
     anchor_residual_sigma_mm: float = 0.08
     capture_anchor_sigma_mm: float = 0.2
@@ -336,6 +356,13 @@ class LiftingSettings:
             raise ValueError(f"rim_reach_mm must be >= 0 (0 = off), got {self.rim_reach_mm!r}")
         if not self.rim_jump_mm > 0:
             raise ValueError(f"rim_jump_mm must be > 0, got {self.rim_jump_mm!r}")
+        for name in ("hidden_bridge_max_mm", "spur_max_mm"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0 (0 = off), got {getattr(self, name)!r}")
+        if not 0 <= self.hidden_max_seen_share <= 1:
+            raise ValueError(
+                f"hidden_max_seen_share must lie in [0, 1], got {self.hidden_max_seen_share!r}"
+            )
 
     @classmethod
     def from_weld_settings(cls, weld: Mapping[str, Any]) -> LiftingSettings:
@@ -1272,6 +1299,20 @@ def _lift_hybrid(
     )
     _reanchor(lifted, [[owner[j] for j in g] for g in groups], sigma, settings)
     sets, owner = _point_sets(lifted)  # re-read the moved points
+    bridges: list[tuple[PointSet, int, PointSet, int]] = []
+    if settings.hidden_bridge_max_mm > 0 and len(sets) > 1:
+        joins = hidden_end_bridges(
+            sets,
+            surface,
+            [v.camera for v in views],
+            max_gap_mm=settings.hidden_bridge_max_mm,
+            max_seen_share=settings.hidden_max_seen_share,
+            cannot_link=sorted(apart),
+            max_incidence_deg=settings.max_ray_cast_incidence_deg,
+        )
+        groups = _merge_groups(groups, [(i, j) for i, _, j, _ in joins], apart)
+        bridges = [(sets[i], ei, sets[j], ej) for i, ei, j, ej in joins]
+    on_surface = (lambda X: surface.nearest(X)[0]) if settings.bridge_on_surface else None
     curves = []
     for g in groups:
         curves += fuse_curve(
@@ -1285,8 +1326,31 @@ def _lift_hybrid(
             bridge_sigma_fraction=settings.bridge_sigma_fraction,
             max_chain_overlap_mm=settings.max_chain_overlap_mm,
             stub_max_mm=settings.stub_max_mm,
+            spur_max_mm=settings.spur_max_mm,
+            end_bridges=bridges,
+            bridge_path=on_surface,
         )
     return curves
+
+
+def _merge_groups(
+    groups: list[list[int]], pairs: Sequence[tuple[int, int]], apart: set[tuple[int, int]]
+) -> list[list[int]]:
+    """``groups`` with the groups of each pair merged, unless that would put two sets of
+    ``apart`` into one group; sorted as :func:`.fusion.cluster_point_sets` sorts them."""
+    out = [set(g) for g in groups]
+    for i, j in pairs:
+        gi = next(k for k, g in enumerate(out) if i in g)
+        gj = next(k for k, g in enumerate(out) if j in g)
+        if gi == gj:
+            continue
+        if any(
+            (x in out[gi] and y in out[gj]) or (y in out[gi] and x in out[gj]) for x, y in apart
+        ):
+            continue
+        out[gi] |= out[gj]
+        del out[gj]
+    return sorted((sorted(g) for g in out), key=lambda g: g[0])
 
 
 # --------------------------------------------------------------------------- entry point

@@ -120,12 +120,14 @@ BUSBAR_LO = np.array([30.0, 3.0, BOX[2]])
 BUSBAR_HI = np.array([70.0, 14.0, BOX[2] + 2.0])
 
 
-def module_surface() -> CadSurface:
-    """The box with a busbar on its top: two parts (:attr:`CadSurface.triangle_body`)."""
+def module_surface(busbar_hi: np.ndarray = BUSBAR_HI) -> CadSurface:
+    """The box with a busbar on its top: two parts (:attr:`CadSurface.triangle_body`);
+    ``busbar_hi`` its far corner (a taller busbar with a larger z)."""
     box = trimesh.creation.box(extents=BOX)
     box.apply_translation(BOX / 2)
-    bar = trimesh.creation.box(extents=BUSBAR_HI - BUSBAR_LO)
-    bar.apply_translation((BUSBAR_LO + BUSBAR_HI) / 2)
+    hi = np.asarray(busbar_hi, dtype=float)
+    bar = trimesh.creation.box(extents=hi - BUSBAR_LO)
+    bar.apply_translation((BUSBAR_LO + hi) / 2)
     parts = []
     for mesh in (box, bar):
         v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=8.0)
