@@ -12,7 +12,12 @@ Main entry points::
     top, edge = predict(model, [top_roi, edge_roi])               # batched views
 """
 
-from inspection.weld.nn.appearance import blend_defect, procedural_defect, synthesize_defect
+from inspection.weld.nn.appearance import (
+    blend_defect,
+    procedural_defect,
+    remove_bead,
+    synthesize_defect,
+)
 from inspection.weld.nn.depth import (
     DepthAlignment,
     align_scale_shift,
@@ -107,6 +112,7 @@ __all__ = [
     "predict_mask",
     "predict_proba",
     "procedural_defect",
+    "remove_bead",
     "resize_rgb",
     "save_checkpoint",
     "segmentation_objective",

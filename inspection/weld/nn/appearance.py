@@ -10,6 +10,9 @@ decided where the curve is rasterised (the simulator); the rest happens here:
 - :func:`procedural_defect` -- an appearance without a trained generator: shading of the
   clean image darkened or brightened along the mask, streak texture along the defect's
   direction and (for scratches) specular streaks.
+- :func:`remove_bead` -- the surface without its weld bead under a missing weld's mask,
+  filled in from the bare surface around it (the simulator renders a missing weld by
+  leaving the bead out, so the label covers bare metal, not a darkened bead).
 - :func:`synthesize_defect` -- draw the random parameters, make the appearance (GAN or
   procedural) on the mask's bounding box, blend it in.
 
@@ -27,7 +30,7 @@ import numpy as np
 
 from inspection.weld.nn.gan import PatchGenerator, generate_defect
 
-__all__ = ["blend_defect", "procedural_defect", "synthesize_defect"]
+__all__ = ["blend_defect", "procedural_defect", "remove_bead", "synthesize_defect"]
 
 DefectKind = Literal["scratch", "missing_weld"]
 
@@ -215,6 +218,111 @@ def procedural_defect(
     return _like(look, np.asarray(clean))
 
 
+def remove_bead(
+    image: np.ndarray,
+    mask: np.ndarray,
+    *,
+    along: tuple[float, float] | None = None,
+    grow_px: int = 1,
+) -> np.ndarray:
+    """The image with the weld bead under ``mask`` taken out: what a missing weld shows.
+
+    Each pixel of ``mask`` grown by ``grow_px`` (a square; it takes the bead's last bright
+    or shadowed pixel at the band's edge too) is filled from the bare surface on both
+    sides of the seam: walking from the pixel across the seam (perpendicular to
+    ``along``) both ways to the first pixel outside the grown mask, it gets the mean of
+    the two pixels found there and the next one out on each side, weighted by the
+    inverse walking distance. So the surface beside the seam is continued across it,
+    and the bead that resumes at the stretch's ends is never a source (Telea's
+    inpainting, ``cv2.inpaint``, fills from the whole rim and smears the bead's ends into
+    the gap). Pixels whose walk leaves the image on both sides are filled by
+    ``cv2.inpaint`` (``INPAINT_TELEA``). Nothing is random.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W, 3), uint8 or float in [0, 1]
+    mask : ndarray of shape (H, W), bool
+        A missing weld's mask (its label).
+    along : (dx, dy), optional
+        The seam's direction in the image (x to the right, y down; any length), e.g. its
+        projected centre line. Default: the mask's principal axis, which is the seam's
+        direction only when the stretch is longer than the bead is wide in the view.
+    grow_px : int >= 0
+        Pixels beyond the mask that are filled as well.
+
+    Returns
+    -------
+    ndarray of shape (H, W, 3), the dtype of ``image``
+        Pixels farther than ``grow_px`` from the mask are those of ``image``, bit for bit.
+    """
+    src = np.asarray(image)
+    base = _as_unit_float(src, "image")
+    hard = _as_mask(mask, base.shape[:2])
+    if grow_px < 0:
+        raise ValueError(f"grow_px must be >= 0, got {grow_px}")
+    if not hard.any():
+        return src.copy()
+    region = hard.astype(np.uint8)
+    if grow_px > 0:
+        region = cv2.dilate(region, np.ones((2 * grow_px + 1, 2 * grow_px + 1), np.uint8))
+    inside = region.astype(bool)
+    if inside.all():
+        return src.copy()  # no bare surface to fill from
+    if along is None:
+        angle = _mask_axis_angle(hard)
+        along = (math.cos(angle), math.sin(angle))
+    dx, dy = float(along[0]), float(along[1])
+    norm = math.hypot(dx, dy)
+    if not np.isfinite(norm) or norm == 0:
+        raise ValueError(f"along must be a nonzero finite direction, got {along}")
+    nx, ny = -dy / norm, dx / norm  # across the seam
+    h, w = inside.shape
+    ys, xs = np.nonzero(inside)
+    reach = int(math.ceil(math.hypot(*np.ptp(np.c_[xs, ys], axis=0)))) + 2
+
+    def side(sign: float) -> tuple[np.ndarray, np.ndarray]:
+        """Mean colour of the first two pixels outside the grown mask, and the distance."""
+        colour = np.zeros((len(ys), 3), np.float32)
+        dist = np.full(len(ys), np.inf, np.float32)
+        todo = np.ones(len(ys), bool)
+        for t in range(1, reach + 1):
+            if not todo.any():
+                break
+            cx = np.rint(xs + sign * t * nx).astype(np.int64)
+            cy = np.rint(ys + sign * t * ny).astype(np.int64)
+            gone = todo & ((cx < 0) | (cx >= w) | (cy < 0) | (cy >= h))
+            todo &= ~gone
+            ok = todo.copy()
+            ok[ok] = ~inside[cy[ok], cx[ok]]
+            if ok.any():
+                fx = np.rint(xs[ok] + sign * (t + 1) * nx).astype(np.int64).clip(0, w - 1)
+                fy = np.rint(ys[ok] + sign * (t + 1) * ny).astype(np.int64).clip(0, h - 1)
+                near = base[cy[ok], cx[ok]]
+                far = np.where(inside[fy, fx][:, None], near, base[fy, fx])
+                colour[ok] = 0.5 * (near + far)
+                dist[ok] = t
+                todo &= ~ok
+        return colour, dist
+
+    c_pos, d_pos = side(1.0)
+    c_neg, d_neg = side(-1.0)
+    w_pos = np.where(np.isfinite(d_pos), 1.0 / d_pos, 0.0)[:, None]
+    w_neg = np.where(np.isfinite(d_neg), 1.0 / d_neg, 0.0)[:, None]
+    total = w_pos + w_neg
+    filled = base.copy()
+    found = total[:, 0] > 0
+    filled[ys[found], xs[found]] = (w_pos * c_pos + w_neg * c_neg)[found] / total[found]
+    if not found.all():
+        lost = np.zeros_like(region)
+        lost[ys[~found], xs[~found]] = 1
+        known = np.rint(np.clip(filled, 0.0, 1.0) * 255.0).astype(np.uint8)
+        telea = cv2.inpaint(known, lost, 3.0, cv2.INPAINT_TELEA).astype(np.float32) / 255.0
+        filled[ys[~found], xs[~found]] = telea[ys[~found], xs[~found]]
+    out = src.copy()
+    out[inside] = _like(filled, src)[inside]
+    return out
+
+
 def synthesize_defect(
     image: np.ndarray,
     mask: np.ndarray,
@@ -225,8 +333,18 @@ def synthesize_defect(
     alpha_range: tuple[float, float] = (0.7, 1.0),
     softness_range: tuple[float, float] = (0.5, 1.5),
     noise_range: tuple[float, float] = (0.0, 3.0),
+    remove_bead: bool = False,
+    along: tuple[float, float] | None = None,
 ) -> np.ndarray:
     """Paint one defect into an image: random blend parameters, GAN or procedural look.
+
+    With ``remove_bead`` a missing weld is painted on the bead-free surface: the crop is
+    first passed through :func:`remove_bead` (module function) under the mask, and both
+    the appearance (GAN or procedural) and the blend start from that bare surface, so no
+    share of the bead survives the alpha blend. The procedural look then darkens the
+    bare surface only by U(0, 0.2) (a shallow groove or shadow) instead of the U(0.3,
+    0.7) that stood in for the missing bead. Without it (the behaviour of the models up
+    to weld-net-6dc3edd12979) the bead stays under the label and is only darkened.
 
     Parameters
     ----------
@@ -264,10 +382,17 @@ def synthesize_defect(
     r0, r1 = max(0, rows.min() - margin), min(image.shape[0], rows.max() + margin + 1)
     c0, c1 = max(0, cols.min() - margin), min(image.shape[1], cols.max() + margin + 1)
     crop, crop_mask = image[r0:r1, c0:c1], hard[r0:r1, c0:c1]
+    bare = remove_bead and kind == "missing_weld"
+    if bare:
+        crop = _remove_bead(crop, crop_mask, along=along)
     if generator is None:
-        look = procedural_defect(crop, crop_mask, kind, rng)
+        contrast = float(rng.uniform(0.0, 0.2)) if bare else None
+        look = procedural_defect(crop, crop_mask, kind, rng, contrast=contrast)
     else:
         look = generate_defect(generator, crop, crop_mask)
     out = image.copy()
     out[r0:r1, c0:c1] = blend_defect(crop, look, crop_mask, alpha, softness, noise, rng)
     return out
+
+
+_remove_bead = remove_bead  # synthesize_defect's keyword of the same name shadows it

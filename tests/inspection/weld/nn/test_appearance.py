@@ -5,8 +5,15 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+import torch
 
-from inspection.weld.nn import PatchGenerator, blend_defect, procedural_defect, synthesize_defect
+from inspection.weld.nn import (
+    PatchGenerator,
+    blend_defect,
+    procedural_defect,
+    remove_bead,
+    synthesize_defect,
+)
 
 
 def _clean(shape=(48, 64), seed=0) -> np.ndarray:
@@ -113,3 +120,76 @@ def test_synthesize_changes_only_around_the_mask(use_generator):
     assert np.array_equal(
         synthesize_defect(image, np.zeros_like(mask), "scratch", np.random.default_rng(0)), image
     )
+
+
+# --------------------------------------------------------------------------- missing welds
+PLATE, BEAD = 100, 230
+
+
+def _bead_on_plate(shape=(40, 80)) -> tuple[np.ndarray, np.ndarray]:
+    """A bright horizontal bead (rows 16-23) across a darker plate, and a missing-weld mask
+    over the middle third of it (the bead resumes on both sides)."""
+    rng = np.random.default_rng(1)
+    image = np.full((*shape, 3), PLATE, np.float64) + rng.normal(0, 2, (*shape, 3))
+    image[16:24] = BEAD + rng.normal(0, 2, (8, shape[1], 3))
+    mask = np.zeros(shape, bool)
+    mask[16:24, 28:52] = True
+    return np.clip(image, 0, 255).astype(np.uint8), mask
+
+
+def test_remove_bead_fills_the_mask_with_the_bare_plate():
+    image, mask = _bead_on_plate()
+    bare = remove_bead(image, mask, along=(1.0, 0.0))
+    inside = bare[mask].astype(float)
+    assert abs(inside.mean() - PLATE) < 6 and inside.max() < PLATE + 20
+    # the bead's ends beside the gap are no source: the gap's end columns are bare too
+    assert bare[16:24, 28].mean() < PLATE + 10 and bare[16:24, 51].mean() < PLATE + 10
+    grown = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    assert np.array_equal(bare[~grown], image[~grown])
+    assert np.array_equal(remove_bead(image, mask, along=(1.0, 0.0)), bare)  # no randomness
+    # the default direction (the mask's long axis) is the seam here
+    assert np.array_equal(remove_bead(image, mask), bare)
+    as_float = remove_bead(image / 255.0, mask, along=(1.0, 0.0))
+    assert as_float.dtype == np.float64 and np.allclose(as_float * 255, bare, atol=1)
+
+
+def test_remove_bead_bad_input():
+    image, mask = _bead_on_plate()
+    with pytest.raises(ValueError, match="along"):
+        remove_bead(image, mask, along=(0.0, 0.0))
+    with pytest.raises(ValueError, match="grow_px"):
+        remove_bead(image, mask, grow_px=-1)
+    with pytest.raises(ValueError, match="mask has shape"):
+        remove_bead(image, mask[:10])
+
+
+@pytest.mark.parametrize("use_generator", [False, True])
+def test_synthetic_missing_weld_shows_the_plate_not_the_bead(use_generator):
+    """A painted missing weld has the bead taken out (the simulator leaves it out): the
+    pixels under the mask are near the plate's brightness. The untrained generator is the
+    identity, so with it the result is the blend base itself; without ``remove_bead``
+    (the old behaviour) the bead stays."""
+    image, mask = _bead_on_plate()
+    torch.manual_seed(0)
+    generator = PatchGenerator(8) if use_generator else None
+    kwargs = {"generator": generator, "along": (1.0, 0.0)}
+    new = synthesize_defect(
+        image, mask, "missing_weld", np.random.default_rng(3), remove_bead=True, **kwargs
+    )
+    again = synthesize_defect(
+        image, mask, "missing_weld", np.random.default_rng(3), remove_bead=True, **kwargs
+    )
+    assert np.array_equal(new, again)
+    inside = new[mask].astype(float)
+    assert abs(np.median(inside) - PLATE) < 0.25 * (BEAD - PLATE)
+    assert np.quantile(inside, 0.95) < PLATE + 0.3 * (BEAD - PLATE)
+    old = synthesize_defect(
+        image, mask, "missing_weld", np.random.default_rng(3), generator=generator
+    )
+    assert np.quantile(old[mask].astype(float), 0.95) > PLATE + 0.3 * (BEAD - PLATE)
+    # scratches are painted on the surface as it is
+    scratch = synthesize_defect(
+        image, mask, "scratch", np.random.default_rng(3), remove_bead=True, **kwargs
+    )
+    plain = synthesize_defect(image, mask, "scratch", np.random.default_rng(3), **kwargs)
+    assert np.array_equal(scratch, plain)
