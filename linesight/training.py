@@ -56,6 +56,7 @@ from inspection.weld.nn import (
     channel_stats,
     create_model,
     deterministic,
+    remove_bead,
     save_checkpoint,
     train_patch_gan,
     train_segmenter,
@@ -72,6 +73,7 @@ from inspection.weld.training import (
     cad_depth_target,
     cast_window,
     choose_hosts,
+    defect_direction_px,
     defect_footprint,
     epoch_batches,
     paint_synthetic_defects,
@@ -499,6 +501,7 @@ class _Host:
     windows: dict[str, Any]
     defects: list[Any]
     masks: dict[str, list[tuple[str, np.ndarray]]]
+    along: dict[str, list[tuple[float, float] | None]]  # each defect's direction, per view
 
 
 def _prepare_hosts(ts: TrainingSet, config: TrainingConfig, progress: Progress) -> list[_Host]:
@@ -540,7 +543,8 @@ def _prepare_hosts(ts: TrainingSet, config: TrainingConfig, progress: Progress) 
             cam: [(d.class_name, defect_footprint(full[cam], d)) for d in defects]
             for cam in windows
         }
-        out.append(_Host(cap, windows, defects, masks))
+        along = {cam: [defect_direction_px(full[cam], d) for d in defects] for cam in windows}
+        out.append(_Host(cap, windows, defects, masks, along))
         progress(f"synthetic defects {k + 1}/{len(hosts)} on {cap.capture_id}")
     return out
 
@@ -580,10 +584,14 @@ def train_appearance_gans(
 
     Clean crops are taken around the synthetic masks rasterised on the clean host windows
     (so the generator learns to paint where synthetic defects will be painted); real crops
-    around the labelled defects. A class with fewer than ``min_patches`` crops of either
-    kind gets no generator (procedural fallback).
+    around the labelled defects. With ``synthetic_settings.remove_bead`` the clean
+    missing-weld crops have the bead taken out under the mask (``remove_bead``), as the
+    painting does: the generator (the identity at start) then paints on the bare surface
+    that the real missing-weld crops show. A class with fewer than ``min_patches`` crops
+    of either kind gets no generator (procedural fallback).
     """
     size = config.gan_patch
+    bare = config.synthetic_settings.remove_bead
     rng = np.random.default_rng([config.seed, 3])
     clean: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for host in hosts:
@@ -592,19 +600,18 @@ def train_appearance_gans(
             h, w = img.shape[:2]
             if h < size or w < size:
                 continue
-            for cls, mask in items:
+            for (cls, mask), along in zip(items, host.along[cam], strict=True):
                 rows, cols = np.nonzero(mask)
                 if len(rows) == 0:
                     continue
                 j = int(rng.integers(len(rows)))
                 y0 = int(np.clip(rows[j] - size // 2, 0, h - size))
                 x0 = int(np.clip(cols[j] - size // 2, 0, w - size))
-                clean.setdefault(cls, []).append(
-                    (
-                        img[y0 : y0 + size, x0 : x0 + size].copy(),
-                        mask[y0 : y0 + size, x0 : x0 + size].copy(),
-                    )
-                )
+                patch = img[y0 : y0 + size, x0 : x0 + size].copy()
+                patch_mask = mask[y0 : y0 + size, x0 : x0 + size].copy()
+                if cls == "missing_weld" and bare:
+                    patch = remove_bead(patch, patch_mask, along=along)
+                clean.setdefault(cls, []).append((patch, patch_mask))
     generators = {}
     for k, cls in enumerate(sorted(CLASS_IDS)):
         c, r = clean.get(cls, []), real_patches.get(cls, [])

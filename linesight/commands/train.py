@@ -9,7 +9,9 @@ from pathlib import Path
 import typer
 
 
-def _synthetic_settings(far_share: float | None, far_min_cos: float | None):
+def _synthetic_settings(
+    far_share: float | None, far_min_cos: float | None, keep_bead: bool = False
+):
     """The synthetic-defect settings with the CLI's overrides; None when there are none."""
     from dataclasses import replace
 
@@ -20,6 +22,8 @@ def _synthetic_settings(far_share: float | None, far_min_cos: float | None):
         changes["window_start_share"] = float(far_share)
     if far_min_cos is not None:
         changes["window_min_cos_incidence"] = float(far_min_cos)
+    if keep_bead:
+        changes["remove_bead"] = False
     return replace(SyntheticSettings(), **changes) if changes else None
 
 
@@ -108,6 +112,12 @@ def train(
         help="Those starts only where a window sees the surface within arccos of this "
         "of its normal (default 0.25, 75.5 deg; 0.15 reaches the top view's front face).",
     ),
+    keep_bead: bool = typer.Option(
+        False,
+        "--keep-bead",
+        help="Paint synthetic missing welds over the intact bead (darkened), as every model "
+        "up to weld-net-6dc3edd12979 did; by default the bead is taken out under the mask.",
+    ),
     gan_steps: int = typer.Option(
         None,
         "--gan-steps",
@@ -172,7 +182,7 @@ def train(
             synthetic=False if no_synthetic else None,
             defective_share=defective_share,
             synthetic_captures=synthetic_captures,
-            synthetic_settings=_synthetic_settings(far_scratch_share, far_min_cos),
+            synthetic_settings=_synthetic_settings(far_scratch_share, far_min_cos, keep_bead),
             gan_steps=gan_steps,
             val_fraction=val_fraction,
             seed=seed,

@@ -140,16 +140,17 @@ def test_card_records_the_decision_and_decision_only_retunes_the_same_weights(
     assert result.exit_code == 2 and "none.pt" in result.output
 
 
-def test_far_scratch_options_reach_the_card_and_bad_values_are_refused(archive, tmp_path):
+def test_synthetic_options_reach_the_card_and_bad_values_are_refused(archive, tmp_path):
     out = tmp_path / "far"
     result = run(
         "train", str(archive), "--out", str(out), "--seed", "5", *FAST,
-        "--far-scratch-share", "0.5", "--far-min-cos", "0.15",
+        "--far-scratch-share", "0.5", "--far-min-cos", "0.15", "--keep-bead",
     )  # fmt: skip
     assert result.exit_code == 0, result.output
     card = torch.load(out / "model.pt", weights_only=True)["model_card"]
     synthetic = card["training"]["synthetic_settings"]
     assert synthetic["window_start_share"] == 0.5
     assert synthetic["window_min_cos_incidence"] == 0.15
+    assert synthetic["remove_bead"] is False  # the default is True
     result = run("train", str(archive), "--out", str(tmp_path / "bad"), *FAST, "--far-min-cos", "0")
     assert result.exit_code == 2 and "window_min_cos_incidence" in result.output

@@ -46,6 +46,7 @@ __all__ = [
     "CLASS_IDS",
     "SyntheticDefect",
     "SyntheticSettings",
+    "defect_direction_px",
     "defect_footprint",
     "paint_synthetic_defects",
     "sample_missing_weld",
@@ -100,6 +101,14 @@ class SyntheticSettings:
     alpha_range, softness_range, noise_range : (float, float)
         Blend parameters of :func:`inspection.weld.nn.appearance.synthesize_defect`
         (mixing weight, edge softness in px, sensor noise in grey levels).
+    remove_bead : bool
+        A synthetic missing weld takes the bead out under its mask
+        (:func:`inspection.weld.nn.appearance.remove_bead`) before its appearance is
+        painted, and the patch GAN of missing welds is trained and run on such bead-free
+        crops. The simulator renders a missing weld by leaving the bead out, so its
+        labelled pixels show the bare surface; with ``False`` (every model up to and
+        including weld-net-6dc3edd12979) the white bead stayed under the label with a dark
+        stripe painted on it, a cue no real missing weld shows (docs/training.md, stop 11).
     """
 
     scratch_share: float = 0.6
@@ -116,6 +125,7 @@ class SyntheticSettings:
     alpha_range: tuple[float, float] = (0.7, 1.0)
     softness_range: tuple[float, float] = (0.5, 1.5)
     noise_range: tuple[float, float] = (0.0, 3.0)
+    remove_bead: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.scratch_share <= 1.0:
@@ -414,6 +424,32 @@ def defect_footprint(hits: WindowHits, defect: SyntheticDefect) -> np.ndarray:
     return out.reshape(hits.shape)
 
 
+def defect_direction_px(hits: WindowHits, defect: SyntheticDefect) -> tuple[float, float] | None:
+    """The defect's direction in a window's pixel grid: its centre line's projected ends.
+
+    Parameters
+    ----------
+    hits : WindowHits
+    defect : SyntheticDefect
+
+    Returns
+    -------
+    (dx, dy) or None
+        ``last - first`` of the centre line's finite projections (grid columns, rows; not
+        normalised), None when fewer than two project or they coincide. For a missing weld
+        this is its seam's direction, which :func:`inspection.weld.nn.appearance.remove_bead`
+        walks across.
+    """
+    g = hits.grid_pixels(np.asarray(defect.polyline_mm, dtype=np.float64))
+    g = g[np.isfinite(g).all(axis=1)]
+    if len(g) < 2:
+        return None
+    d = g[-1] - g[0]
+    if not np.hypot(d[0], d[1]) > 1e-9:
+        return None
+    return float(d[0]), float(d[1])
+
+
 def paint_synthetic_defects(
     images: Mapping[str, np.ndarray],
     labels: Mapping[str, np.ndarray],
@@ -480,6 +516,8 @@ def paint_synthetic_defects(
                 alpha_range=settings.alpha_range,
                 softness_range=settings.softness_range,
                 noise_range=settings.noise_range,
+                remove_bead=settings.remove_bead,
+                along=defect_direction_px(hits[cam], d) if settings.remove_bead else None,
             )
             out_labels[cam][mask] = CLASS_IDS[d.class_name]
             painted[cam] += 1

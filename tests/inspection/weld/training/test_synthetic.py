@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from inspection.weld.camera import project_points
+from inspection.weld.nn import PatchGenerator
 from inspection.weld.surface_curves import polyline_length
 from inspection.weld.training import (
     SyntheticDefect,
     SyntheticSettings,
     cast_window,
+    defect_direction_px,
     defect_footprint,
     paint_synthetic_defects,
     sample_missing_weld,
@@ -173,3 +176,39 @@ def test_window_share_moves_scratch_starts_off_the_seams(surface, hits):
     assert np.mean(far_d) > np.mean(near_d) + 2.0
     with pytest.raises(ValueError, match="window_start_share"):
         SyntheticSettings(window_start_share=1.5)
+
+
+@pytest.mark.parametrize("remove_bead", [True, False])
+def test_painted_missing_weld_takes_the_bead_out(rois, hits, remove_bead):
+    """A bright bead along the seam on a darker plate: under a synthetic missing weld the
+    pixels show the plate (as the simulator leaves the bead out), unless ``remove_bead``
+    is off (the old behaviour: the bead stays). The untrained generator is the identity,
+    so what it paints is the blend base: the bead-free surface, or the bead."""
+    plate, bead = 100, 230
+    bead_mask = {
+        n: defect_footprint(hits[n], SyntheticDefect("missing_weld", SEAM, 2.5)) for n in rois
+    }
+    images = {n: np.full((*r.shape, 3), plate, np.uint8) for n, r in rois.items()}
+    for n in rois:
+        images[n][bead_mask[n]] = bead
+    labels = {n: np.zeros(r.shape, np.uint8) for n, r in rois.items()}
+    gap = SyntheticDefect("missing_weld", SEAM[10:20], 2.5)
+    settings = SyntheticSettings(remove_bead=remove_bead)
+    torch.manual_seed(0)
+    generators = {"missing_weld": PatchGenerator(8)}
+    out_i, out_l, _ = paint_synthetic_defects(
+        images, labels, hits, [gap], np.random.default_rng(0), settings, generators=generators
+    )
+    for n in rois:
+        under = out_l[n] == 2
+        assert under.any() and np.all(bead_mask[n][under])
+        shown = np.median(out_i[n][under].astype(float))
+        if remove_bead:
+            assert abs(shown - plate) < 0.15 * (bead - plate), n
+        else:
+            assert abs(shown - bead) < 0.15 * (bead - plate), n
+        along = defect_direction_px(hits[n], gap)
+        seam_px = hits[n].grid_pixels(SEAM[[10, 19]])
+        d = seam_px[1] - seam_px[0]
+        cos = abs(np.dot(along, d)) / (np.linalg.norm(along) * np.linalg.norm(d))
+        assert cos > 0.999
