@@ -468,7 +468,7 @@ def fuse_curve(
             used_before = used.copy()  # what earlier curves took
             used |= near
             progress = True
-            cuts = _junction_cuts(near, s_all, member, sets, start) if weighted else []
+            cuts = _junction_cuts(near, s_all, member, sets, start, P) if weighted else []
             edges = [-np.inf, *cuts, np.inf]
             for a_s, b_s in zip(edges[:-1], edges[1:], strict=True):
                 part = near & (s_all >= a_s) & (s_all < b_s)
@@ -564,9 +564,11 @@ def _junction_cuts(
     member: np.ndarray,
     sets: Sequence[PointSet],
     start: np.ndarray,
+    points: np.ndarray | None = None,
     *,
     max_step_mm: float = 2.0,
     cover_mm: float = 1.0,
+    min_spread: float = 0.6,
 ) -> list[float]:
     """Arc lengths where a spine passes from one defect to another at a junction.
 
@@ -575,7 +577,13 @@ def _junction_cuts(
     stretch as two chains one after the other that meet at a junction of the skeleton
     (a chain end that is not free: the skeleton saw the branches there and did not pair
     them as one line). The spine is cut there when no chain of any view runs through the
-    spot (``cover_mm`` either side): a defect that one view shows whole is not cut.
+    spot (``cover_mm`` either side): a defect that one view shows whole is not cut. With
+    ``points`` (the pooled points), neither is a defect that folds over a CAD edge there
+    (the skeleton of a sharp bend in the image can hold a junction): two pieces whose far
+    ends lie at least ``min_spread`` times the sum of their chords apart turn by 90
+    degrees or less (a right-angled fold gives 0.71), while two defects fanning out from
+    one spot make a V (0.5 at 60 degrees), as :func:`.pipeline.separate_point_sets` tells
+    them apart.
 
     Returns
     -------
@@ -594,17 +602,27 @@ def _junction_cuts(
         low_first = s[ends[0]] <= s[ends[1]]
         free_lo = sets[k].free_ends[0 if low_first else 1]
         free_hi = sets[k].free_ends[1 if low_first else 0]
-        info[k] = (lo, hi, free_lo, free_hi)
+        idx = np.flatnonzero(sel)
+        first, last = idx[np.argmin(s[idx])], idx[np.argmax(s[idx])]
+        info[k] = (lo, hi, free_lo, free_hi, first, last)
     cuts = []
     keys = sorted(info, key=lambda k: info[k][0])
     for a in keys:
         for b in keys:
             if a == b or sets[a].view != sets[b].view:
                 continue
-            lo_a, hi_a, _, free_hi_a = info[a]
-            lo_b, _, free_lo_b, _ = info[b]
+            lo_a, hi_a, _, free_hi_a, far_a, near_a = info[a]
+            lo_b, _, free_lo_b, _, near_b, far_b = info[b]
             if not (0.0 <= lo_b - hi_a <= max_step_mm) or (free_hi_a and free_lo_b):
                 continue
+            if points is not None:
+                chords = float(
+                    np.linalg.norm(points[near_a] - points[far_a])
+                    + np.linalg.norm(points[far_b] - points[near_b])
+                )
+                spread = float(np.linalg.norm(points[far_b] - points[far_a]))
+                if chords > 0 and spread >= min_spread * chords:
+                    continue  # one defect bending (over an edge), not a V
             cut = 0.5 * (hi_a + lo_b)
             through = any(v[0] <= cut - cover_mm and v[1] >= cut + cover_mm for v in info.values())
             if not through:

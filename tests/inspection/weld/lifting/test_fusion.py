@@ -236,6 +236,20 @@ def test_a_defect_one_view_breaks_at_a_junction_but_the_other_sees_whole_stays_o
     assert one.length_mm == pytest.approx(16.0, abs=0.1)
 
 
+def test_a_defect_folding_over_an_edge_at_a_junction_of_one_view_stays_one():
+    # One view's skeleton has a junction at the sharp bend where the defect turns over a
+    # right-angled edge; the other view stops short of the bend (it does not run through).
+    on_top = _arm(180.0, 6.0)[::-1][:-1] + [6.0, 0.0, 0.0]  # (0, 0, 0) -> (6, 0, 0)
+    down = np.column_stack([np.full(41, 6.0), np.zeros(41), -np.arange(0.0, 4.01, 0.1)])[1:]
+    sets = [
+        _set("edge", on_top, free_ends=(True, False)),
+        _set("edge", down, free_ends=(False, True)),
+        _set("top", on_top[:-5] + [0.0, 0.05, 0.0]),
+    ]
+    (one,) = fuse_curve(sets)
+    assert one.length_mm == pytest.approx(10.0, abs=0.8)  # the bins round the corner
+
+
 # --------------------------------------------------------------------------- two defects or one
 def _piece(p0, p1, step: float = 0.1) -> np.ndarray:
     p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
