@@ -15,6 +15,7 @@ and images and the records. Not timed: reading the PNGs, and what happens once p
 and camera per process -- the Embree scene and the CAD's predicted contrast edges in each
 camera (their costs are printed separately). The target is 0.5 s per module on 2 cores.
 ``--no-images`` times the stage from the masks alone (nominal CAD, no alignment).
+Like ``linesight inspect`` (``linesight.runner``), it runs with one BLAS thread.
 
 The figure is the median over ``--repeats`` runs of each capture; the table gives the
 median and the 90th percentile over captures. Timings depend on the machine and on what
@@ -32,6 +33,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -141,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         times, align_times, cpu_times = [], [], []
         n_rec = 0
         for _ in range(args.repeats + 1):  # the first run warms caches
+            limits = threadpool_limits(limits=1, user_api="blas")  # as linesight.runner does
             t0, c0 = time.perf_counter(), time.process_time()
             defects = lift_defects(views, surface, sigma, settings)
             recs = _records(defects, cap, "bench", "2026-12-01T00:00:00Z")
@@ -151,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
                 t0 = time.perf_counter()
                 aligned_views(views, surface, sigma, settings)
                 align_times.append(time.perf_counter() - t0)
+            limits.restore_original_limits()
         med = statistics.median(times[1:])
         med_align = statistics.median(align_times[1:]) if images else 0.0
         med_cpu = statistics.median(cpu_times[1:])

@@ -3,6 +3,12 @@
 Used by ``linesight inspect`` and by the Dagster assets. Captures are inspected in worker
 processes (all cores by default); results come back in archive order (day, station,
 capture folder), so output files are deterministic whatever the number of workers.
+
+Every capture is inspected with one BLAS thread (``threadpoolctl``; OpenCV and torch get
+one thread in the workers too): the geometry's linear algebra is on 3x3 to 6x6 matrices,
+where OpenBLAS's threads only wait for each other, and beside another busy process they
+spin -- measured 2026-12-22 beside a training on the 2-core machine: 1.85 s per module
+for the weld geometry stage with the default threads, 0.19 s with one (docs/lifting.md).
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from threadpoolctl import threadpool_limits
 
 from inspection.io.archive import Archive, CaptureInputError, CaptureRef
 from linesight.inspectors import (
@@ -57,6 +65,7 @@ def _init_worker(root: str, ctx: InspectionContext) -> None:
     import cv2
 
     cv2.setNumThreads(1)
+    threadpool_limits(limits=1, user_api="blas")  # for the worker's life
     try:
         import torch
 
@@ -140,7 +149,9 @@ def inspect_refs(
     jobs = min(jobs, max(1, len(refs)))
     if jobs == 1:
         for ref in refs:
-            yield inspect_one(archive, ref, ctx)
+            with threadpool_limits(limits=1, user_api="blas"):
+                outcome = inspect_one(archive, ref, ctx)
+            yield outcome
         return
     mp = _pool_context()
     with ProcessPoolExecutor(

@@ -134,3 +134,26 @@ def test_evaluate_without_inspection_exit_2(simulated: Path, tmp_path: Path):
     r = runner.invoke(app, ["evaluate", str(simulated), str(tmp_path / "empty")])
     assert r.exit_code == 2
     assert "records.jsonl" in r.output
+
+
+def test_captures_are_inspected_with_one_blas_thread(
+    simulated: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    """Small matrices: BLAS threads only spin beside other work (linesight.runner)."""
+    from threadpoolctl import threadpool_info
+
+    import linesight.runner as runner_module
+
+    before = [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+    seen: list[int] = []
+    inner = runner_module.inspect_one
+
+    def spy(*args, **kwargs):
+        seen.extend(p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas")
+        return inner(*args, **kwargs)
+
+    monkeypatch.setattr(runner_module, "inspect_one", spy)
+    inspect_archive(simulated, tmp_path / "out", jobs=1)
+    assert seen and set(seen) == {1}
+    # the caller's threads are as they were
+    assert [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"] == before
