@@ -26,6 +26,7 @@ kept (:func:`cad_surface`).
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
@@ -49,6 +50,7 @@ from inspection.weld.lifting import (
     estimate_station_offsets,
     lift_defects,
 )
+from inspection.weld.lifting.station import recalibration_notice
 from linesight import weld_model
 from linesight.inspectors import (
     CaptureOutcome,
@@ -120,6 +122,7 @@ def cad_surface(capture: Any) -> CadSurface:
 
 
 _STATIONS: dict[tuple, dict[str, StationOffset]] = {}
+_LOG = logging.getLogger("linesight.weld")
 _MAX_STATIONS = 16
 
 
@@ -139,7 +142,9 @@ def station_offsets(
     used unchanged. The sample is fixed once the archive holds that many captures, so the
     records of a capture do not depend on which days a run selects. A capture that cannot
     be read is skipped here (it is reported when it is inspected). Computed once per
-    process and kept.
+    process and kept. Where a camera's mean pose contradicts the calibration file's stated
+    uncertainty (:func:`inspection.weld.lifting.station.recalibration_notice`), a warning
+    on the ``linesight.weld`` logger (stderr by default) asks for a re-calibration.
     """
     n = int(settings.station_check_captures)
     if n <= 0 or settings.method != "hybrid" or not settings.align_cad:
@@ -197,6 +202,15 @@ def station_offsets(
                 if result.pose is not None:
                     poses[name].append(result.pose)
         offsets = estimate_station_offsets(poses, min_captures=max(2, n // 2))
+        for name, off in offsets.items():
+            notice = recalibration_notice(
+                off,
+                cameras[name],
+                sigma.camera(name),
+                where=f"station {meta.station_id}, calibration {meta.calibration_id}",
+            )
+            if notice:
+                _LOG.warning(notice)
     if len(_STATIONS) >= _MAX_STATIONS:
         _STATIONS.pop(next(iter(_STATIONS)))
     _STATIONS[key] = offsets

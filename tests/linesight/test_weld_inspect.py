@@ -276,3 +276,30 @@ def test_station_check_corrects_the_calibration_once_enough_captures_exist(archi
     assert len(a) > 0 and len(b) > 0
     assert [r["polyline_mm"] for r in a] != [r["polyline_mm"] for r in b]
     assert {r["model_version"] for r in a}.isdisjoint({r["model_version"] for r in b})
+
+
+def test_station_check_warns_when_it_contradicts_the_calibration_file(archive, monkeypatch, caplog):
+    import logging
+
+    import inspection.weld.lifting.station as station
+    import linesight.weld_inspector as wi
+    from inspection.weld.lifting import LiftingSettings
+
+    arch = Archive(archive)
+    capture = arch.open_capture(next(iter(arch.capture_refs())))
+    settings = LiftingSettings(station_check_captures=4)
+    # the simulated station is within its file's stated uncertainty: silent
+    monkeypatch.setattr(wi, "_STATIONS", {})
+    with caplog.at_level(logging.WARNING, logger="linesight.weld"):
+        assert station_offsets(capture, arch, settings)
+    assert "re-calibrate" not in caplog.text
+    # a threshold nothing passes stands for a station that moved: one line per camera
+    monkeypatch.setattr(wi, "_STATIONS", {})
+    monkeypatch.setattr(station, "RECALIBRATE_CHI2", -1.0)
+    with caplog.at_level(logging.WARNING, logger="linesight.weld"):
+        offs = station_offsets(capture, arch, settings)
+        station_offsets(capture, arch, settings)  # kept: no second warning
+    lines = [r.getMessage() for r in caplog.records if "re-calibrate" in r.getMessage()]
+    assert len(lines) == len(offs) == len(capture.cameras)
+    meta = capture.meta
+    assert all(f"station {meta.station_id}, calibration {meta.calibration_id}" in m for m in lines)

@@ -33,7 +33,17 @@ from inspection.weld.camera import Camera, rotation_from_rvec, rvec_from_rotatio
 from inspection.weld.lifting.alignment import CadPose, _skew, rvec_module_twist_matrix
 from inspection.weld.lifting.uncertainty import CalibrationSigma, CameraSigma
 
-__all__ = ["StationOffset", "corrected_calibration", "estimate_station_offsets"]
+__all__ = [
+    "RECALIBRATE_CHI2",
+    "StationOffset",
+    "corrected_calibration",
+    "estimate_station_offsets",
+    "recalibration_notice",
+]
+
+#: 99.9th percentile of chi-square with 6 degrees of freedom: a station check whose
+#: :meth:`StationOffset.file_consistency` exceeds it contradicts the calibration file.
+RECALIBRATE_CHI2 = 22.458
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,6 +110,25 @@ class StationOffset:
         S = np.linalg.inv(np.linalg.inv(S_file) + info_mean)
         S = 0.5 * (S + S.T)
         return S @ info_mean @ self.twist, S
+
+    def file_consistency(self, camera: Camera, base: CameraSigma) -> float:
+        """How far the captures put the camera from where its calibration file says.
+
+        The squared Mahalanobis distance of the mean twist under the hypothesis that the
+        file is right: the true error ``E ~ N(0, S_file)`` (:meth:`posterior`) measured
+        with the mean's own covariance, ``d^2 = twist^T (S_file + S_mean)^-1 twist``,
+        chi-square with 6 degrees of freedom when the file's sigmas hold (mean 6; its
+        99.9th percentile is :data:`RECALIBRATE_CHI2`). A larger value says the station
+        moved or the file understates its error: re-calibrate.
+
+        Returns
+        -------
+        float
+            ``d^2``.
+        """
+        S = _file_twist_covariance(camera, base, self.center_mm) + self.covariance
+        tw = self.twist
+        return float(tw @ np.linalg.solve(S, tw))
 
     def corrected(self, camera: Camera, base: CameraSigma) -> tuple[Camera, CameraSigma]:
         """The camera with the station's calibration error taken out, and its sigmas.
@@ -222,6 +251,33 @@ def estimate_station_offsets(
             n_rejected=int(len(keep) - n),
         )
     return out
+
+
+def recalibration_notice(
+    offset: StationOffset, camera: Camera, base: CameraSigma, *, where: str = ""
+) -> str | None:
+    """A message for the plant when the station check contradicts the calibration file.
+
+    None when :meth:`StationOffset.file_consistency` is at most :data:`RECALIBRATE_CHI2`
+    (the file's stated uncertainty explains the captures); otherwise one line naming the
+    camera, how far the captures move it (translation of the module's reference point,
+    mm, and rotation, degrees), the chi-square and that the records carry the check's
+    correction meanwhile.
+    """
+    d2 = offset.file_consistency(camera, base)
+    if d2 <= RECALIBRATE_CHI2:
+        return None
+    tw = offset.twist
+    mm = float(np.linalg.norm(tw[3:]))
+    deg = float(np.degrees(np.linalg.norm(tw[:3])))
+    prefix = f"{where}: " if where else ""
+    return (
+        f"{prefix}camera {offset.camera!r}: {offset.n_captures} captures put it {mm:.2f} mm "
+        f"and {deg:.3f} deg from its calibration file (chi-square {d2:.1f} on 6 degrees of "
+        f"freedom against the file's stated uncertainty; > {RECALIBRATE_CHI2:.1f} happens by "
+        "chance once in 1000): re-calibrate the station; records carry the station check's "
+        "correction meanwhile"
+    )
 
 
 def corrected_calibration(

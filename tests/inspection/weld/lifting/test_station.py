@@ -108,3 +108,25 @@ def test_corrected_sigmas_are_the_posterior_uncertainty():
     # a camera without an offset keeps its camera and its file sigmas
     assert cams["edge"] is other and sig.camera("edge") == base.camera("edge")
     assert sig.pixel_sigma == 0.5 and sig.surface_sigma_mm == 0.5
+
+
+def test_a_station_check_that_contradicts_the_file_asks_for_a_recalibration():
+    from inspection.weld.lifting.station import RECALIBRATE_CHI2, recalibration_notice
+
+    cam = _camera()
+    base = CameraSigma(3.0, 1.0, 5e-4, 0.2)
+    # an error the file's sigmas explain (0.2 mm per axis stated): no notice
+    within = np.array([2e-4, -1e-4, 1e-4, 0.15, -0.1, 0.1])
+    off = estimate_station_offsets({"top": _captures(within, 30, np.random.default_rng(4))})["top"]
+    assert off.file_consistency(cam, base) < RECALIBRATE_CHI2
+    assert recalibration_notice(off, cam, base) is None
+    # the station moved 1.5 mm: named, with the size of the move and what to do
+    moved = np.array([2e-4, -1e-4, 1e-4, 1.5, 0.0, 0.0])
+    off = estimate_station_offsets({"top": _captures(moved, 30, np.random.default_rng(5))})["top"]
+    assert off.file_consistency(cam, base) > 2 * RECALIBRATE_CHI2  # about (1.5 / 0.2)^2
+    msg = recalibration_notice(off, cam, base, where="station weld-01, calibration c1")
+    assert msg is not None
+    assert msg.startswith("station weld-01, calibration c1: camera 'top': 30 captures")
+    assert "1.5" in msg and "re-calibrate" in msg
+    # the same move within a file that states 1 mm per axis is explained
+    assert recalibration_notice(off, cam, CameraSigma(3.0, 1.0, 5e-4, 1.0)) is None
