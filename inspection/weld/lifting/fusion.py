@@ -395,9 +395,9 @@ def fuse_curve(
         chain that lie off its own curve (rays that grazed past an edge onto a face the
         defect is not on) are not a second defect (0: off; hybrid only).
     spur_max_mm : float
-        A later curve shorter than this whose every chain has an end at a skeleton
-        junction (a non-free end) within 1 mm of a point an earlier curve took is a branch
-        of the skeleton off that curve (the medial axis of a wide blob where a defect
+        A curve shorter than this whose every chain has an end at a skeleton junction (a
+        non-free end) within 1 mm of a point of a longer curve is a branch of the skeleton
+        off that curve (the medial axis of a wide blob where a defect
         folds over an edge), not a second defect: dropped (0: off; hybrid only).
     end_bridges : sequence of (PointSet, int, PointSet, int)
         Pairs of points of two of ``sets`` (set, point index) joined on the chord like
@@ -519,7 +519,7 @@ def fuse_curve(
         if not progress:
             break
     if weighted and spur_max_mm > 0 and len(out) > 1:
-        out, taken = _drop_spurs(out, taken, P, member, sets, spur_max_mm)
+        out = _drop_spurs(out, taken, P, member, sets, spur_max_mm)
     out.sort(key=lambda c: -c.length_mm)
     return out
 
@@ -532,9 +532,10 @@ def _drop_spurs(
     sets: Sequence[PointSet],
     spur_max_mm: float,
     reach_mm: float = 1.0,
-) -> tuple[list[FusedCurve], list[np.ndarray]]:
-    """Curves shorter than ``spur_max_mm`` whose every chain has a non-free end (a
-    skeleton junction) within ``reach_mm`` of a point of a longer curve, removed."""
+) -> list[FusedCurve]:
+    """``curves`` without those shorter than ``spur_max_mm`` whose every chain has a
+    non-free end (a skeleton junction) within ``reach_mm`` of a point of a longer curve
+    (``taken``: each curve's pooled point indices)."""
     keep = []
     for k, (c, idx) in enumerate(zip(curves, taken, strict=True)):
         if c.length_mm >= spur_max_mm:
@@ -546,7 +547,7 @@ def _drop_spurs(
             _ends_on(sets[j], other, reach_mm) for j in np.unique(member[idx])
         ):
             keep.append(k)
-    return [curves[k] for k in keep], [taken[k] for k in keep]
+    return [curves[k] for k in keep]
 
 
 def _ends_on(st: PointSet, taken: np.ndarray, reach_mm: float = 1.0) -> bool:
