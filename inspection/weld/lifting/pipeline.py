@@ -277,7 +277,7 @@ class LiftingSettings:
     hidden_bridge_max_mm : float
         Hybrid: two pieces of one defect whose free ends face each other at most this far
         apart across a stretch of the CAD that no camera sees (a busbar side turned away
-        from both) are joined on the chord (:mod:`.hidden`; 0: off).
+        from both) are joined, as a bridge (:mod:`.hidden`; 0: off).
     hidden_max_seen_share : float
         The most of such a stretch (sampled on the CAD) that a camera may see: a gap the
         cameras see and show no defect in separates two defects.
@@ -286,9 +286,9 @@ class LiftingSettings:
         nominal CAD's surface (each vertex at its closest CAD point), not on the chord
         through the part where the defect turns over an edge.
     spur_max_mm : float
-        Hybrid: a later piece of a fused cluster shorter than this, made of chains that
-        start at a skeleton junction on an earlier curve, is a branch of the skeleton, not
-        a second defect (:func:`.fusion.fuse_curve`; 0: off).
+        Hybrid: a piece of a fused cluster shorter than this, made of chains that start
+        at a skeleton junction on a longer curve, is a branch of the skeleton, not a
+        second defect (:func:`.fusion.fuse_curve`; 0: off).
     rim_reach_mm, rim_jump_mm : float
         Chain pixels whose rays pass within ``rim_reach_mm`` (at the hit's distance) of
         the rim of another part that lies ``rim_jump_mm`` or more nearer to the camera
