@@ -107,11 +107,12 @@ def stages(
     windows = {n: rois[n].rectify(images[n]) for n in cap.cameras}
     clock.lap("rectify")
     names = list(windows)
-    preds = predict(
-        model.network,
-        [windows[n] for n in names],
-        scale=model.processing_scale(cams[names[0]].width),
-    )
+    scale = model.processing_scale(cams[names[0]].width)
+    priors = None
+    if getattr(model.network, "prior_channels", 0):  # the CAD seam prior (cached per station)
+        surface = weld_inspector.cad_surface(cap)
+        priors = [weld_model.window_seam_prior(rois[n], surface, scale) for n in names]
+    preds = predict(model.network, [windows[n] for n in names], scale=scale, priors=priors)
     clock.lap("network")
     views = {}
     for n, pr in zip(names, preds, strict=True):

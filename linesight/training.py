@@ -82,6 +82,7 @@ from inspection.weld.training import (
     sample_synthetic_defects,
     scale_view,
     scaled_shape,
+    seam_proximity,
     seam_start_triangles,
     synthetic_capture_count,
     view_correspondence,
@@ -163,6 +164,9 @@ class TrainingConfig:
     seed : int
     single_thread : bool
         One torch thread: bit-identical checkpoints for a seed.
+    seam_prior : bool
+        Give the network the CAD seam prior as a fourth input channel
+        (:func:`inspection.weld.training.geometry.seam_proximity`, docs/network.md).
     """
 
     architecture: str = "resnet-tiny"
@@ -193,6 +197,7 @@ class TrainingConfig:
     val_fraction: float = 0.1
     seed: int = 0
     single_thread: bool = False
+    seam_prior: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 < self.scale <= 1.0:
@@ -349,9 +354,10 @@ def _build_geometry(capture: Capture, config: TrainingConfig) -> StationGeometry
         (a, b): view_correspondence(hits[a], rois[b], surface),
         (b, a): view_correspondence(hits[b], rois[a], surface),
     }
+    priors = {n: seam_proximity(h, seams) for n, h in hits.items()} if config.seam_prior else {}
     width = next(iter(cams.values())).width
     return StationGeometry(
-        _geometry_key(capture), surface, rois, hits, PairGeometry((a, b), corr), width
+        _geometry_key(capture), surface, rois, hits, PairGeometry((a, b), corr, priors), width
     )
 
 
@@ -716,6 +722,7 @@ def train_network(
             mean=mean,
             std=std,
             input_scale=config.scale,
+            prior_channels=1 if config.seam_prior else 0,
         )
         opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     pair_geoms = {k: g.pair for k, g in geometries.items()}
@@ -883,9 +890,16 @@ def decision_views(model, archive: Archive, captures: Sequence[Capture]) -> list
     from linesight.weld_model import capture_rois, segment_views
 
     views = []
+    surfaces: dict[str, CadSurface] = {}  # the seam prior's CAD, one per station and CAD
     for cap in captures:
         images = {cam: cap.view_image(cam) for cam in cap.cameras}
-        seg = segment_views(model, images, capture_rois(model, cap))
+        surface = None
+        if getattr(model.network, "prior_channels", 0):
+            key = _geometry_key(cap)
+            if key not in surfaces:
+                surfaces[key] = CadSurface.from_cad_model(cap.cad)
+            surface = surfaces[key]
+        seg = segment_views(model, images, capture_rois(model, cap), surface=surface)
         for cam in cap.cameras:
             truth = archive.label_mask(cap, cam)
             if truth is None:

@@ -243,7 +243,7 @@ def model_masks(capture: Any, archive: Any, ctx: InspectionContext) -> Segmentat
         has no weld window.
     """
     try:
-        seg = weld_model.segment_capture(capture, ctx.model_path)
+        seg = weld_model.segment_capture(capture, ctx.model_path, surface=cad_surface(capture))
     except (weld_model.ModelLoadError, ValueError) as exc:
         raise UnsupportedCapture(f"weld segmentation model: {exc}") from None
     return Segmentation(seg.outputs(), seg.model.tag, seg.single_view_lifter, seg.images)

@@ -44,7 +44,12 @@ from inspection.weld.monocular import (
     reliable_cad_weight,
 )
 from inspection.weld.nn import WeldNet, load_model, predict
-from inspection.weld.training.geometry import WindowHits, cast_window, scaled_shape
+from inspection.weld.training.geometry import (
+    WindowHits,
+    cast_window,
+    scaled_shape,
+    seam_proximity,
+)
 from inspection.weld.training.rectify import DEFAULT_ROI_MARGIN_MM, RectifiedRoi, rectified_roi
 
 __all__ = [
@@ -65,6 +70,7 @@ __all__ = [
     "raw_class_decision",
     "segment_capture",
     "segment_views",
+    "window_seam_prior",
     "station_rois",
 ]
 
@@ -87,6 +93,7 @@ MONOCULAR_DEFAULTS: dict[str, Any] = {
 _MODELS: dict[tuple[str, int, int], WeldModel] = {}
 _ROIS: dict[tuple[Any, ...], RectifiedRoi] = {}
 _HITS: dict[tuple[Any, ...], WindowHits] = {}
+_PRIORS: dict[tuple[Any, ...], tuple[CadSurface, np.ndarray]] = {}
 _MAX_CACHE = 16
 
 
@@ -331,10 +338,31 @@ class ViewSegmentation:
     window_depth: np.ndarray | None
 
 
+def window_seam_prior(roi: RectifiedRoi, surface: CadSurface, scale: float) -> np.ndarray:
+    """The CAD seam prior of a weld window on the network's input grid (``scale`` of the
+    window), :func:`inspection.weld.training.geometry.seam_proximity` of the window's CAD
+    hits; cached per camera, window, scale and CAD (it depends on nothing else).
+
+    Returns
+    -------
+    ndarray of shape scaled_shape(roi.shape, scale), float32 in [0, 1]
+    """
+    shape = scaled_shape(roi.shape, scale)
+    key = (_camera_key(roi.camera), roi.x0, roi.y0, roi.width, roi.height, shape, id(surface))
+    entry = _PRIORS.get(key)
+    if entry is None:  # the entry holds the surface, so its id is not reused while cached
+        hits = _window_hits(roi, surface, shape)
+        prior = seam_proximity(hits, [seam.polyline_mm for seam in surface.seams])
+        entry = _put(_PRIORS, key, (surface, prior))
+    return entry[1]
+
+
 def segment_views(
     model: WeldModel,
     images: Mapping[str, np.ndarray],
     rois: Mapping[str, RectifiedRoi],
+    *,
+    surface: CadSurface | None = None,
 ) -> dict[str, ViewSegmentation]:
     """Segment the raw views of one capture.
 
@@ -345,22 +373,40 @@ def segment_views(
         Raw frames at each camera's calibrated size.
     rois : mapping of camera -> RectifiedRoi
         :func:`station_rois` of the capture's cameras.
+    surface : CadSurface, optional
+        The capture's nominal CAD; needed by a network that takes the CAD seam prior
+        (``prior_channels > 0``, :func:`window_seam_prior`), ignored otherwise.
 
     Returns
     -------
     dict of camera -> ViewSegmentation
+
+    Raises
+    ------
+    ValueError
+        The network takes the seam prior and no ``surface`` is given.
     """
     names = list(images)
     for name in names:
         if name not in rois:
             raise KeyError(f"no weld window for camera {name!r}; windows: {sorted(rois)}")
+    with_prior = bool(getattr(model.network, "prior_channels", 0))
+    if with_prior and surface is None:
+        raise ValueError(
+            f"model {model.tag} takes the CAD seam prior: segment_views needs the capture's surface"
+        )
     windows = {name: rois[name].rectify(images[name]) for name in names}
     by_scale: dict[float, list[str]] = {}
     for name in names:
         by_scale.setdefault(model.processing_scale(rois[name].camera.width), []).append(name)
     out = {}
     for scale, group in by_scale.items():
-        preds = predict(model.network, [windows[n] for n in group], scale=scale)
+        priors = (
+            [window_seam_prior(rois[n], surface, scale) for n in group]  # type: ignore[arg-type]
+            if with_prior
+            else None
+        )
+        preds = predict(model.network, [windows[n] for n in group], scale=scale, priors=priors)
         for name, pred in zip(group, preds, strict=True):
             roi = rois[name]
             mask, confidence = raw_class_decision(
@@ -673,7 +719,9 @@ def decode_views(capture: Any) -> dict[str, np.ndarray]:
         return dict(zip(names, pool.map(capture.view_image, names), strict=True))
 
 
-def segment_capture(capture: Any, model_path: Path | str | None = None) -> CaptureSegmentation:
+def segment_capture(
+    capture: Any, model_path: Path | str | None = None, *, surface: CadSurface | None = None
+) -> CaptureSegmentation:
     """Segment every view of a weld capture (the I/O edge: decodes its images).
 
     Parameters
@@ -682,6 +730,9 @@ def segment_capture(capture: Any, model_path: Path | str | None = None) -> Captu
         A complete ``dual_view_weld`` capture.
     model_path : path, optional
         Checkpoint (``--model``); default the packaged model.
+    surface : CadSurface, optional
+        The capture's CAD (the weld inspector's cached one); built from ``capture.cad``
+        when the network needs it (the CAD seam prior) and none is given.
 
     Raises
     ------
@@ -693,8 +744,12 @@ def segment_capture(capture: Any, model_path: Path | str | None = None) -> Captu
     """
     model = load_weld_model(model_path)
     images = decode_views(capture)
+    if surface is None and getattr(model.network, "prior_channels", 0):
+        surface = CadSurface.from_cad_model(capture.cad)
     return CaptureSegmentation(
-        model, segment_views(model, images, capture_rois(model, capture)), images
+        model,
+        segment_views(model, images, capture_rois(model, capture), surface=surface),
+        images,
     )
 
 

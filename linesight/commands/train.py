@@ -118,6 +118,12 @@ def train(
         help="Paint synthetic missing welds over the intact bead (darkened), as every model "
         "up to weld-net-6dc3edd12979 did; by default the bead is taken out under the mask.",
     ),
+    seam_prior: bool = typer.Option(
+        False,
+        "--seam-prior",
+        help="Give the network the CAD seam prior (nearness of each pixel's CAD point to a "
+        "weld seam) as a fourth input channel.",
+    ),
     gan_steps: int = typer.Option(
         None,
         "--gan-steps",
@@ -187,6 +193,7 @@ def train(
             val_fraction=val_fraction,
             seed=seed,
             single_thread=True if single_thread else None,
+            seam_prior=True if seam_prior else None,
         )
     except (TypeError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)

@@ -154,3 +154,35 @@ def test_synthetic_options_reach_the_card_and_bad_values_are_refused(archive, tm
     assert synthetic["remove_bead"] is False  # the default is True
     result = run("train", str(archive), "--out", str(tmp_path / "bad"), *FAST, "--far-min-cos", "0")
     assert result.exit_code == 2 and "window_min_cos_incidence" in result.output
+
+
+def test_seam_prior_model_trains_records_it_and_inspects(archive, tmp_path):
+    from inspection.io.archive import Archive, Capture
+    from linesight.weld_model import capture_rois, load_weld_model, segment_capture, segment_views
+
+    out = tmp_path / "prior"
+    result = run(
+        "train", str(archive), "--out", str(out), "--seed", "5", *FAST, "--seam-prior", "--no-depth",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    state = torch.load(out / "model.pt", weights_only=True)
+    assert state["kwargs"]["prior_channels"] == 1
+    assert state["model_card"]["training"]["seam_prior"] is True
+    assert state["state_dict"]["encoder.stem.0.0.weight"].shape[1] == 4
+    # the inference path builds the prior from the capture's CAD
+    cap = next(c for c in Archive(archive).scan() if isinstance(c, Capture))
+    seg = segment_capture(cap, out / "model.pt")
+    for name, view in seg.views.items():
+        w, h = cap.calibration.cameras[name].image_size
+        assert view.mask.shape == (h, w)
+    model = load_weld_model(out / "model.pt")
+    images = {n: cap.view_image(n) for n in cap.cameras}
+    with pytest.raises(ValueError, match="seam prior"):
+        segment_views(model, images, capture_rois(model, cap))
+    # and the whole command runs on it
+    result = run(
+        "inspect", str(archive), "--out", str(tmp_path / "insp"), "--segmentation", "model",
+        "--model", str(out / "model.pt"), "--jobs", "1",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "insp" / "records.jsonl").exists()

@@ -79,6 +79,7 @@ def predict(
     tile_size: tuple[int, int] | None = None,
     tile_overlap: int = 32,
     batch_size: int = 4,
+    priors: Sequence[np.ndarray] | None = None,
 ) -> list[Prediction]:
     """Class probabilities (and depth) for several RGB images, e.g. the two views' ROIs.
 
@@ -97,6 +98,11 @@ def predict(
         Overlap of neighbouring tiles, px (after ``scale``); must be < both tile sizes.
     batch_size : int
         Most images or tiles per forward pass.
+    priors : sequence of ndarray of shape (P, h, w) or (h, w), float, optional
+        One per image, for a model with ``prior_channels = P > 0`` (and only then): the
+        prior maps in [0, 1] on the network's input grid, i.e. ``(h, w)`` =
+        ``scaled_shape(image.shape[:2], scale)``
+        (:func:`inspection.weld.training.geometry.seam_proximity`).
 
     Returns
     -------
@@ -115,6 +121,25 @@ def predict(
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
 
     inputs = [image_to_tensor(resize_rgb(image, scale)) for image in checked]
+    n_prior = int(getattr(model, "prior_channels", 0))
+    if n_prior and priors is None:
+        raise ValueError(
+            f"the model takes {n_prior} prior map(s) after RGB (the CAD seam prior); pass priors="
+        )
+    if priors is not None:
+        if not n_prior:
+            raise ValueError("priors given, but the model takes RGB only (prior_channels = 0)")
+        if len(priors) != len(inputs):
+            raise ValueError(f"{len(priors)} priors for {len(inputs)} images")
+        for index, (x, prior) in enumerate(zip(inputs, priors, strict=True)):
+            p = np.asarray(prior, dtype=np.float32)
+            p = p[None] if p.ndim == 2 else p
+            if p.shape != (n_prior, *x.shape[-2:]):
+                raise ValueError(
+                    f"priors[{index}] has shape {np.asarray(prior).shape}; the network input of "
+                    f"images[{index}] at scale {scale} needs ({n_prior}, {x.shape[-2]}, {x.shape[-1]})"
+                )
+            inputs[index] = torch.cat([x, torch.from_numpy(np.ascontiguousarray(p))], dim=0)
 
     # Work items: (image index, row, col, rows, cols); grouped by size so they stack.
     items: dict[tuple[int, int], list[tuple[int, int, int]]] = defaultdict(list)

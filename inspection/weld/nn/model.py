@@ -139,6 +139,11 @@ class WeldNet(nn.Module):
         checkpoint written before this option existed) or with a batch norm (False, the
         registry's choice: a signed feature into the linear heads, see
         :class:`~inspection.weld.nn.decoders.UNetDecoder`).
+    prior_channels : int >= 0
+        Extra input channels after RGB, each a map in [0, 1] that depends only on the
+        calibration and the CAD (the CAD seam prior,
+        :func:`inspection.weld.training.geometry.seam_proximity`); fed to the encoder as
+        ``2 p - 1``. 0 (every checkpoint written before this option): RGB only.
     """
 
     def __init__(
@@ -156,6 +161,7 @@ class WeldNet(nn.Module):
         std: Sequence[float] = (0.25, 0.25, 0.25),
         architecture: str = "custom",
         decoder_output_relu: bool = True,
+        prior_channels: int = 0,
     ) -> None:
         super().__init__()
         if len(class_names) != num_classes:
@@ -164,8 +170,11 @@ class WeldNet(nn.Module):
             )
         if not (0.0 < float(input_scale) <= 1.0):
             raise ValueError(f"input_scale must be in (0, 1], got {input_scale}")
+        if int(prior_channels) < 0:
+            raise ValueError(f"prior_channels must be >= 0, got {prior_channels}")
+        self.prior_channels = int(prior_channels)
         self.normalize = Normalize(tuple(mean), tuple(std))  # type: ignore[arg-type]
-        self.encoder = ResNetEncoder(3, stem_width, widths, depths)
+        self.encoder = ResNetEncoder(3 + self.prior_channels, stem_width, widths, depths)
         self.decoder = UNetDecoder(
             self.encoder.out_channels, decoder_channels, output_relu=bool(decoder_output_relu)
         )
@@ -185,6 +194,7 @@ class WeldNet(nn.Module):
             "class_names": list(self.class_names),
             "input_scale": self.input_scale,
             "decoder_output_relu": bool(decoder_output_relu),
+            "prior_channels": self.prior_channels,
         }
 
     @property
@@ -192,13 +202,19 @@ class WeldNet(nn.Module):
         """H and W are padded internally to a multiple of this."""
         return self.encoder.output_stride
 
+    @property
+    def in_channels(self) -> int:
+        """Input channels: 3 (RGB) + :attr:`prior_channels`."""
+        return 3 + self.prior_channels
+
     def forward(self, rgb: torch.Tensor) -> NetworkOutput:
         """Class logits (and depth) for a batch of RGB images of any size.
 
         Parameters
         ----------
-        rgb : Tensor of shape (B, 3, H, W), float32
-            RGB in [0, 1] (``uint8 / 255``). H and W are arbitrary (>= 1).
+        rgb : Tensor of shape (B, 3 + prior_channels, H, W), float32
+            RGB in [0, 1] (``uint8 / 255``), then the prior maps in [0, 1]. H and W are
+            arbitrary (>= 1).
 
         Returns
         -------
@@ -208,9 +224,10 @@ class WeldNet(nn.Module):
         check_shape(
             rgb,
             "rgb",
-            "B 3 H W",
-            "pass a float tensor of RGB images in [0, 1]; for (H, W, 3) uint8 arrays use "
-            "inspection.weld.nn.infer.predict_proba",
+            f"B {self.in_channels} H W",
+            "pass a float tensor of RGB images in [0, 1]"
+            + (f" followed by {self.prior_channels} prior map(s)" if self.prior_channels else "")
+            + "; for (H, W, 3) uint8 arrays use inspection.weld.nn.infer.predict_proba",
         )
         if not rgb.is_floating_point():
             raise TypeError(
@@ -221,7 +238,9 @@ class WeldNet(nn.Module):
         pad_h = math.ceil(height / stride) * stride - height
         pad_w = math.ceil(width / stride) * stride - width
         # contiguous(): images converted from (H, W, 3) arrays arrive as channels-last views.
-        x = self.normalize(rgb.contiguous())
+        x = self.normalize(rgb[:, :3].contiguous())
+        if self.prior_channels:
+            x = torch.cat([x, 2.0 * rgb[:, 3:] - 1.0], dim=1)
         if pad_h or pad_w:
             # Replicate (not reflect): reflect needs the pad to be smaller than the image.
             x = F.pad(x, (0, pad_w, 0, pad_h), mode="replicate")
@@ -240,6 +259,7 @@ def create_model(
     mean: Sequence[float] = (0.5, 0.5, 0.5),
     std: Sequence[float] = (0.25, 0.25, 0.25),
     class_names: Sequence[str] = CLASS_NAMES,
+    prior_channels: int = 0,
     **overrides: Any,
 ) -> WeldNet:
     """Build a :class:`WeldNet` from a registry name.
@@ -255,6 +275,8 @@ def create_model(
         :func:`~inspection.weld.nn.normalize.channel_stats`).
     class_names : sequence of str
         Defaults to :data:`CLASS_NAMES`; its length sets the number of classes.
+    prior_channels : int
+        Extra input maps after RGB (:class:`WeldNet`); 1 for the CAD seam prior.
     **overrides
         Replace registry sizes: ``stem_width``, ``widths``, ``depths``,
         ``decoder_channels``, ``input_scale``, ``decoder_output_relu``.
@@ -283,6 +305,7 @@ def create_model(
         mean=mean,
         std=std,
         architecture=name,
+        prior_channels=prior_channels,
     )
 
 

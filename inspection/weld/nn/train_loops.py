@@ -38,7 +38,8 @@ __all__ = ["SegmentationBatch", "deterministic", "train_patch_gan", "train_segme
 class SegmentationBatch(NamedTuple):
     """One segmenter training batch; only ``image`` and ``mask`` are required.
 
-    image : (B, 3, H, W) float in [0, 1] -- view A (e.g. ``top``) ROIs.
+    image : (B, 3, H, W) float in [0, 1] -- view A (e.g. ``top``) ROIs (B, 3 + P, H, W with
+        P prior maps after RGB, for a network with ``prior_channels = P``).
     mask : (B, H, W) int64 -- labels of view A (0, 1, 2, or 255 = not annotated).
     image_b : (B, 3, Hb, Wb) float, optional -- the other view of the same captures.
     mask_b : (B, Hb, Wb) int64, optional -- its labels (None: only Eq. 4 supervises it).
@@ -106,7 +107,10 @@ def _as_segmentation_batch(batch: Any, step: int) -> SegmentationBatch:
         raise TypeError(
             f"batch {step} must be a SegmentationBatch, a dict of its fields or (image, mask), got {type(batch).__name__}"
         )
-    sizes = check_shape(result.image, f"batch {step} image", "B 3 H W", "float RGB in [0, 1]")
+    # C = 3 (RGB), or more with prior maps; the model checks its own channel count.
+    sizes = check_shape(
+        result.image, f"batch {step} image", "B C H W", "float RGB in [0, 1] (then prior maps)"
+    )
     msizes = check_shape(result.mask, f"batch {step} mask", "B H W", "integer class labels")
     check_same_batch({"image": sizes, "mask": msizes}, "B H W")
     if result.image_b is None and any(

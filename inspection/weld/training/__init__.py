@@ -34,6 +34,7 @@ from inspection.weld.training.geometry import (
     cad_depth_target,
     cast_window,
     scaled_shape,
+    seam_proximity,
     view_correspondence,
     window_pixel_centres,
 )
@@ -81,6 +82,7 @@ __all__ = [
     "sample_synthetic_defects",
     "scale_view",
     "scaled_shape",
+    "seam_proximity",
     "seam_start_triangles",
     "window_start_triangles",
     "synthetic_capture_count",

@@ -20,13 +20,15 @@ often (defects cover < 1 % of a weld ROI). :func:`crop_pair` draws one crop pair
    crop drop out of the visible set).
 
 Crops that reach past a window are padded (replicated pixels, ignored labels, no depth,
-not visible). Photometric jitter (a per-view gain and offset) is applied per crop.
+not visible). Photometric jitter (a per-view gain and offset) is applied per crop. Where the
+geometry carries prior maps (the CAD seam prior), each view's map is cropped with its image
+and appended as a fourth channel, without jitter.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -112,10 +114,15 @@ class PairGeometry:
     cameras : (str, str)
     correspondences : dict of (source, target) -> CrossViewCorrespondence
         Both directions.
+    priors : dict of camera -> ndarray of shape (h, w), float32, optional
+        Per-view prior map in [0, 1] at the same scale (the CAD seam prior,
+        :func:`~inspection.weld.training.geometry.seam_proximity`), given to the network
+        as an extra input channel; empty for an RGB-only network.
     """
 
     cameras: tuple[str, str]
     correspondences: Mapping[tuple[str, str], CrossViewCorrespondence]
+    priors: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def grid(self, source: str, target: str) -> CrossViewCorrespondence:
         try:
@@ -219,7 +226,8 @@ def crop_pair(
     -------
     dict of str -> Tensor
         The fields of one :class:`~inspection.weld.nn.SegmentationBatch` item without the
-        batch dimension: ``image`` (3, h, w), ``mask`` (h, w) int64, ``image_b``,
+        batch dimension: ``image`` (3, h, w; 4 with a prior map, see
+        :class:`PairGeometry`), ``mask`` (h, w) int64, ``image_b``,
         ``mask_b``, ``grid_b_to_a`` (h, w, 2), ``visible_b`` (h, w) bool, ``depth``
         (1, h, w) float32 (0 where unknown), ``depth_mask`` (1, h, w) bool.
     """
@@ -262,12 +270,27 @@ def crop_pair(
 
     depth = _window(va.depth_mm, ya0, xa0, ch, cw, np.nan)
     known = np.isfinite(depth)
+    image_a = _to_tensor(_image_window(va.image, ya0, xa0, ch, cw), jitter, rng)
+    image_b = _to_tensor(_image_window(vb.image, yb0, xb0, ch, cw), jitter, rng)
+    if geometry.priors:
+        crops = []
+        for cam, view, (y0, x0) in ((cam_a, va, (ya0, xa0)), (cam_b, vb, (yb0, xb0))):
+            prior = geometry.priors[cam]
+            if prior.shape != view.labels.shape:
+                raise ValueError(
+                    f"prior map of {cam!r} is {prior.shape}, the view is {view.labels.shape}: "
+                    "build them at the same processing scale"
+                )
+            window = _image_window(np.asarray(prior, np.float32), y0, x0, ch, cw)
+            crops.append(torch.from_numpy(np.ascontiguousarray(window))[None])
+        image_a = torch.cat([image_a, crops[0]], dim=0)
+        image_b = torch.cat([image_b, crops[1]], dim=0)
     return {
-        "image": _to_tensor(_image_window(va.image, ya0, xa0, ch, cw), jitter, rng),
+        "image": image_a,
         "mask": torch.from_numpy(
             _window(va.labels, ya0, xa0, ch, cw, IGNORE_INDEX).astype(np.int64)
         ),
-        "image_b": _to_tensor(_image_window(vb.image, yb0, xb0, ch, cw), jitter, rng),
+        "image_b": image_b,
         "mask_b": torch.from_numpy(
             _window(vb.labels, yb0, xb0, ch, cw, IGNORE_INDEX).astype(np.int64)
         ),

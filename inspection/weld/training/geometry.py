@@ -14,7 +14,9 @@ pixel's footprint on the surface. From those:
 - :func:`view_correspondence` -- for each pixel of a source view, where its surface point
   appears in the target view's window (in ``grid_sample`` coordinates, as
   :func:`inspection.weld.nn.losses.cross_view_kl` takes them) and whether the target camera
-  sees that point unoccluded, at a usable angle and inside its window.
+  sees that point unoccluded, at a usable angle and inside its window;
+- :func:`seam_proximity` -- how near each pixel's surface point lies to a CAD weld seam, the
+  optional extra input channel of the network (docs/network.md, "CAD seam prior").
 
 These depend only on the calibration and the CAD, so they are computed once per
 (calibration, CAD) and shared by every capture of it. The nominal CAD differs from the
@@ -39,6 +41,7 @@ __all__ = [
     "cad_depth_target",
     "cast_window",
     "scaled_shape",
+    "seam_proximity",
     "view_correspondence",
     "window_pixel_centres",
 ]
@@ -160,6 +163,62 @@ def cast_window(
         footprint_mm=footprint.reshape(shape).astype(np.float32),
         window_camera=cam,
     )
+
+
+#: Gaussian width of :func:`seam_proximity` (mm on the part): about two bead half-widths.
+SEAM_PRIOR_SIGMA_MM = 2.5
+
+
+def seam_proximity(
+    hits: WindowHits,
+    seams_mm: list[np.ndarray] | tuple[np.ndarray, ...],
+    *,
+    sigma_mm: float = SEAM_PRIOR_SIGMA_MM,
+    step_mm: float = 0.25,
+) -> np.ndarray:
+    """Nearness of each pixel's CAD surface point to the nearest weld seam centre line.
+
+    ``p = exp(-d**2 / (2 sigma**2))`` with ``d`` the 3-D distance (module frame, mm) from
+    the first CAD hit of the pixel's ray to the nearest seam centre line (sampled every
+    ``step_mm``); 0 where the ray misses the CAD. It depends only on the calibration and
+    the CAD. It tells the network where a missing weld can be (only on a seam) and that a
+    bright or dark line away from every seam is not a bead.
+
+    Parameters
+    ----------
+    hits : WindowHits
+        :func:`cast_window` of the window at the network's input grid.
+    seams_mm : sequence of ndarray of shape (k, 3)
+        Seam centre lines (archive-v1 ``weld_seams[].polyline_mm``), k >= 1.
+    sigma_mm : float > 0
+    step_mm : float > 0
+
+    Returns
+    -------
+    ndarray of shape hits.shape, float32 in [0, 1]
+    """
+    from scipy.spatial import cKDTree
+
+    if not sigma_mm > 0 or not step_mm > 0:
+        raise ValueError(f"sigma_mm and step_mm must be > 0, got {sigma_mm}, {step_mm}")
+    samples = []
+    for seam in seams_mm:
+        p = np.asarray(seam, dtype=np.float64).reshape(-1, 3)
+        if len(p) >= 2:
+            seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+            s = np.r_[0.0, np.cumsum(seg)]
+            si = np.linspace(0.0, s[-1], max(2, int(np.ceil(s[-1] / step_mm)) + 1))
+            p = np.column_stack([np.interp(si, s, p[:, d]) for d in range(3)])
+        samples.append(p)
+    out = np.zeros(hits.shape, np.float32)
+    if not samples or not any(len(p) for p in samples):
+        raise ValueError("seam_proximity needs at least one seam point")
+    ok = hits.hit
+    if ok.any():
+        tree = cKDTree(np.concatenate(samples))
+        d, _ = tree.query(hits.points_mm[ok], distance_upper_bound=5.0 * sigma_mm)
+        out[ok] = np.exp(-0.5 * np.square(d / sigma_mm)).astype(np.float32)  # inf -> 0
+    return out
 
 
 def cad_depth_target(

@@ -15,6 +15,7 @@ from inspection.weld.nn import (
     WeldNet,
     available_architectures,
     create_model,
+    deterministic,
     load_model,
     predict,
     predict_mask,
@@ -225,3 +226,38 @@ def test_registry_decoder_ends_signed_and_old_checkpoints_keep_their_relu():
     assert isinstance(restored.decoder.blocks[-1].conv2[-1], torch.nn.ReLU)
     # Same parameters either way: the option only removes an activation.
     assert set(state["state_dict"]) == set(save_checkpoint(net)["state_dict"])
+
+
+def test_seam_prior_channel_changes_the_output_and_round_trips():
+    with deterministic(1):
+        net = create_model(prior_channels=1, input_scale=1.0).eval()
+    assert net.in_channels == 4 and net.encoder.stem[0][0].in_channels == 4
+    image = np.random.default_rng(0).integers(0, 256, (32, 48, 3), dtype=np.uint8)
+    rgb = torch.from_numpy(image).permute(2, 0, 1)[None].float() / 255.0
+    near, far = torch.ones(1, 1, 32, 48), torch.zeros(1, 1, 32, 48)
+    with torch.inference_mode():
+        a = net(torch.cat([rgb, near], 1)).logits
+        b = net(torch.cat([rgb, far], 1)).logits
+    assert a.shape == (1, 3, 32, 48) and not torch.allclose(a, b)  # the prior reaches the logits
+    with pytest.raises(ValueError, match="prior map"):
+        net(rgb)  # RGB alone is refused, saying what is missing
+    restored = load_model(save_checkpoint(net))
+    assert restored.prior_channels == 1
+    with torch.inference_mode():
+        assert torch.equal(restored(torch.cat([rgb, near], 1)).logits, a)
+    # predict takes the prior on the network's input grid (after the scale) and checks it
+    got = predict(net, [image], scale=1.0, priors=[np.ones((32, 48), np.float32)])[0].proba
+    ref = a[0].softmax(0).numpy()
+    np.testing.assert_allclose(got, ref, atol=1e-5)
+    with pytest.raises(ValueError, match="pass priors"):
+        predict(net, [image])
+    with pytest.raises(ValueError, match=r"needs \(1, 16, 24\)"):
+        predict(net, [image], scale=0.5, priors=[np.ones((32, 48), np.float32)])
+    plain = create_model()
+    assert plain.prior_channels == 0 and plain.encoder.stem[0][0].in_channels == 3
+    with pytest.raises(ValueError, match="RGB only"):
+        predict(plain, [image], priors=[np.ones((16, 24), np.float32)])
+    # checkpoints written before the option (no key) rebuild RGB-only
+    state = save_checkpoint(plain)
+    old = {**state, "kwargs": {k: v for k, v in state["kwargs"].items() if k != "prior_channels"}}
+    assert load_model(old).prior_channels == 0

@@ -132,3 +132,25 @@ def test_training_view_checks_its_arrays():
         TrainingView(
             np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4), np.uint8), np.zeros((3, 4), np.float32)
         )
+
+
+def test_prior_maps_ride_along_as_a_fourth_channel_without_jitter(geometry_and_sample):
+    geom, sample = geometry_and_sample
+    priors = {
+        n: np.linspace(0.0, 1.0, v.labels.size, dtype=np.float32).reshape(v.labels.shape)
+        for n, v in sample.views.items()
+    }
+    with_prior = PairGeometry(geom.cameras, geom.correspondences, priors)
+    plain = crop_pair(sample, geom, np.random.default_rng(4), crop=(32, 48), jitter=0.3)
+    item = crop_pair(sample, with_prior, np.random.default_rng(4), crop=(32, 48), jitter=0.3)
+    assert item["image"].shape == (4, 32, 48) and item["image_b"].shape == (4, 32, 48)
+    # same draws: the RGB channels and labels are those of the prior-less crop
+    torch.testing.assert_close(item["image"][:3], plain["image"])
+    torch.testing.assert_close(item["mask"], plain["mask"])
+    # the fourth channel is the prior itself, cropped at the same place (no gain, no offset)
+    values = item["image"][3].numpy()
+    flat = priors["top"].ravel()
+    assert np.isin(values, flat).all() or np.isin(values, priors["edge"].ravel()).all()
+    bad = PairGeometry(geom.cameras, geom.correspondences, {n: p[:-1] for n, p in priors.items()})
+    with pytest.raises(ValueError, match="prior map"):
+        crop_pair(sample, bad, np.random.default_rng(4), crop=(32, 48))

@@ -106,3 +106,32 @@ def test_scale_free_grid_warps_labels_consistently(rois, surface):
         vis = corr.visible
         agree = ((warped > 0.5) == (truth > 0.5))[vis].mean()
         assert agree > 0.99
+
+
+def test_seam_proximity_known_answers(rois, surface):
+    from inspection.weld.training import seam_proximity
+    from tests.inspection.weld.training.scene import SEAM
+
+    hits = cast_window(rois["top"], surface, shape=(26, 58))
+    prior = seam_proximity(hits, [SEAM], sigma_mm=2.5)
+    assert prior.shape == hits.shape and prior.dtype == np.float32
+    assert prior.min() >= 0.0 and prior.max() <= 1.0
+    # the known answer, pixel by pixel: distance of each hit to the seam segment
+    pts = hits.points_mm[hits.hit]
+    a, b = SEAM[0], SEAM[-1]
+    t = np.clip((pts - a) @ (b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+    d = np.linalg.norm(pts - (a + t[:, None] * (b - a)), axis=1)
+    expected = np.where(d < 12.5, np.exp(-0.5 * (d / 2.5) ** 2), 0.0)
+    np.testing.assert_allclose(prior[hits.hit], expected, atol=2e-3)
+    assert prior.max() > 0.95  # the seam itself is in the window (a pixel within 0.8 mm)
+    # a pixel whose ray misses the CAD has no prior
+    missed = type(hits)(
+        hits.camera, hits.shape, hits.points_mm, hits.normals,
+        np.full(hits.shape, np.nan, np.float32), hits.cos_incidence, hits.footprint_mm,
+        hits.window_camera,
+    )  # fmt: skip
+    assert not seam_proximity(missed, [SEAM]).any()
+    with pytest.raises(ValueError, match="sigma_mm"):
+        seam_proximity(hits, [SEAM], sigma_mm=0.0)
+    with pytest.raises(ValueError, match="seam point"):
+        seam_proximity(hits, [])
