@@ -33,6 +33,7 @@ import numpy as np
 
 from inspection.weld.camera import Camera, pixel_rays, points_to_camera, project_points
 from inspection.weld.lifting.raycast import CadSurface
+from inspection.weld.surface_curves import resample_polyline
 from inspection.weld.training.rectify import RectifiedRoi
 
 __all__ = [
@@ -201,15 +202,7 @@ def seam_proximity(
 
     if not sigma_mm > 0 or not step_mm > 0:
         raise ValueError(f"sigma_mm and step_mm must be > 0, got {sigma_mm}, {step_mm}")
-    samples = []
-    for seam in seams_mm:
-        p = np.asarray(seam, dtype=np.float64).reshape(-1, 3)
-        if len(p) >= 2:
-            seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-            s = np.r_[0.0, np.cumsum(seg)]
-            si = np.linspace(0.0, s[-1], max(2, int(np.ceil(s[-1] / step_mm)) + 1))
-            p = np.column_stack([np.interp(si, s, p[:, d]) for d in range(3)])
-        samples.append(p)
+    samples = [resample_polyline(np.asarray(seam, np.float64), step_mm) for seam in seams_mm]
     out = np.zeros(hits.shape, np.float32)
     if not samples or not any(len(p) for p in samples):
         raise ValueError("seam_proximity needs at least one seam point")
