@@ -109,7 +109,7 @@ def stages(
     names = list(windows)
     scale = model.processing_scale(cams[names[0]].width)
     priors = None
-    if getattr(model.network, "prior_channels", 0):  # the CAD seam prior (cached per station)
+    if model.network.prior_channels:  # the CAD seam prior (cached per station)
         surface = weld_inspector.cad_surface(cap)
         priors = [weld_model.window_seam_prior(rois[n], surface, scale) for n in names]
     preds = predict(model.network, [windows[n] for n in names], scale=scale, priors=priors)

@@ -894,7 +894,7 @@ def decision_views(model, archive: Archive, captures: Sequence[Capture]) -> list
     for cap in captures:
         images = {cam: cap.view_image(cam) for cam in cap.cameras}
         surface = None
-        if getattr(model.network, "prior_channels", 0):
+        if model.network.prior_channels:
             key = _geometry_key(cap)
             if key not in surfaces:
                 surfaces[key] = CadSurface.from_cad_model(cap.cad)

@@ -390,7 +390,7 @@ def segment_views(
     for name in names:
         if name not in rois:
             raise KeyError(f"no weld window for camera {name!r}; windows: {sorted(rois)}")
-    with_prior = bool(getattr(model.network, "prior_channels", 0))
+    with_prior = model.network.prior_channels > 0
     if with_prior and surface is None:
         raise ValueError(
             f"model {model.tag} takes the CAD seam prior: segment_views needs the capture's surface"
@@ -744,7 +744,7 @@ def segment_capture(
     """
     model = load_weld_model(model_path)
     images = decode_views(capture)
-    if surface is None and getattr(model.network, "prior_channels", 0):
+    if surface is None and model.network.prior_channels:
         surface = CadSurface.from_cad_model(capture.cad)
     return CaptureSegmentation(
         model,

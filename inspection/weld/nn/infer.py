@@ -121,7 +121,7 @@ def predict(
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
 
     inputs = [image_to_tensor(resize_rgb(image, scale)) for image in checked]
-    n_prior = int(getattr(model, "prior_channels", 0))
+    n_prior = model.prior_channels
     if n_prior and priors is None:
         raise ValueError(
             f"the model takes {n_prior} prior map(s) after RGB (the CAD seam prior); pass priors="
