@@ -452,7 +452,7 @@ def report(scores: list[PartScore], label: str, verbose: bool) -> tuple[float, .
     wf = f_measure(white.precision, white.recall) if white else math.nan
     print(
         f"SUMMARY {label}: per-segment Average F {_fmt(seg[2])} (R {_fmt(seg[0])}, P {_fmt(seg[1])}); "
-        f"white F {_fmt(wf)}"
+        f"white F {_fmt(wf)} (F {seg[2]:.3f}, white {wf:.3f})"
     )
     return seg
 
@@ -623,7 +623,7 @@ def main() -> None:
                     c.add(v)
             print(
                 f"  {name}: Average F {_fmt(f)} (R {_fmt(r)}, P {_fmt(p)}); white F {_fmt(wf)}; "
-                f"TP {c.tp} FP {c.fp} FN {c.fn}"
+                f"TP {c.tp} FP {c.fp} FN {c.fn} (F {f:.3f}, white {wf:.3f})"
             )
     if len(configs) > 1:
         print(
