@@ -39,6 +39,7 @@ _PIXEL_LENGTH_FIELDS = (
     "whitened_energy_px",
     "residual_washout_sigma_px",
     "residual_washout_erode_px",
+    "broad_margin_px",
 )
 _PIXEL_AREA_FIELDS = (
     "min_area_px",
@@ -48,6 +49,8 @@ _PIXEL_AREA_FIELDS = (
     "residual_washout_max_area_px",
 )
 _PIXEL_STEP_FIELDS = ("coarse_step_px", "curvature_step_px")
+# Fields holding lists (plain data: lists; here: tuples).
+_TUPLE_FIELDS = ("detection_levels", "broad_sigmas_px")
 
 
 @dataclass(frozen=True)
@@ -147,6 +150,31 @@ class PaintConfig:
         denser fringes alias into high-frequency energy of their own (on the tuning parts, strong false members on feature lines at
         periods of 2-5.6 px; the flat paint has 13-17 px). A limit of the pixel grid, so
         :meth:`scaled` leaves it alone.
+    broad_tier : bool, default False
+        Also search for broad shallow bumps and dents (cold slugs, over-sanded marks) with
+        a matched filter of their curvature along the pattern axis
+        (:func:`~inspection.paint.pool.bump_curvature_score`) on level ``broad_level``,
+        against the coarsest level's background. Its members go through the same filters;
+        where they overlap a pyramid member, the pyramid's is kept; where a pyramid member
+        there was an edge artefact, so is the tier's; its too-large members are not
+        shape residuals for the shape veto. Seventh round (docs/paint.md): on four tuning
+        archives 8 more cold slugs found and no false defect added, for 5-15 % more time
+        on real segments (within the 0.05 s budget) and up to 50 % on the speed
+        benchmark's defect-rich one; off by default for speed, like the whitened tier.
+    broad_level : int, default 1
+        Pyramid level of the broad tier; above the largest detection level, that level is
+        used (the pyramid goes no further).
+    broad_sigmas_px : tuple of float, default (2.0, 3.5, 5.0)
+        Sigmas (px of the segment images) of the Gaussian bumps whose curvature is matched:
+        about a quarter of the diameter of a 2-6 mm defect at 0.22 mm/px. The score is the
+        largest over them, each in its own robust sigmas.
+    broad_threshold_factor : float, default 0.85
+        The broad tier's seeds need ``broad_threshold_factor * threshold_sigma`` of its
+        sigmas (the tier's score is divided by it, so the hysteresis and the curved-region
+        factor apply to it as to the others).
+    broad_margin_px : float, default 16.0
+        The broad tier's seeds lie at least this far (px) inside the fringe region and the
+        image: near the boundary the cut-off residual itself matches a bump.
 
     Size / noise filter
 
@@ -312,6 +340,11 @@ class PaintConfig:
     whitened_energy_px: float = 1.0
     tier_min_period_px: float = 6.0
     tier_max_area_px: int = 40
+    broad_tier: bool = False
+    broad_level: int = 1
+    broad_sigmas_px: tuple[float, ...] = (2.0, 3.5, 5.0)
+    broad_threshold_factor: float = 0.85
+    broad_margin_px: float = 16.0
     min_area_px: int = 2
     max_area_px: int = 400
     max_extent_px: float = 60.0
@@ -349,6 +382,7 @@ class PaintConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "detection_levels", tuple(int(v) for v in self.detection_levels))
+        object.__setattr__(self, "broad_sigmas_px", tuple(float(v) for v in self.broad_sigmas_px))
         seg: dict[int, dict[str, Any]] = {}
         for key, over in dict(self.segment_overrides).items():
             try:
@@ -403,6 +437,7 @@ class PaintConfig:
             "merge_radius_mm",
             "residual_washout_erode_px",
             "residual_washout_max_area_px",
+            "broad_margin_px",
         ):
             need(getattr(self, name) >= 0, name, "must be >= 0")
         for name in (
@@ -433,6 +468,13 @@ class PaintConfig:
             "detection_levels",
             "must be a non-empty list of pyramid levels between 0 and 6",
         )
+        need(
+            len(self.broad_sigmas_px) > 0 and all(v > 0 for v in self.broad_sigmas_px),
+            "broad_sigmas_px",
+            "must be a non-empty list of sigmas > 0",
+        )
+        need(0 <= self.broad_level <= 6, "broad_level", "must be a pyramid level between 0 and 6")
+        need(self.broad_threshold_factor > 0, "broad_threshold_factor", "must be > 0")
 
     # -- overrides ----------------------------------------------------------------------
 
@@ -519,7 +561,7 @@ class PaintConfig:
             raise ValueError(
                 f"paint config: unknown key(s) {unknown}; valid keys are: {', '.join(sorted(valid))}"
             )
-        return cls(**{k: (tuple(v) if k == "detection_levels" else v) for k, v in d.items()})
+        return cls(**{k: (tuple(v) if k in _TUPLE_FIELDS else v) for k, v in d.items()})
 
 
 def _plain(v: Any) -> Any:
@@ -544,8 +586,9 @@ def _checked_overrides(over: Any, where: str) -> dict[str, Any]:
             f"{where}: unknown key(s) {unknown}; valid keys are: {', '.join(sorted(valid))}"
         )
     out = dict(over)
-    if "detection_levels" in out:
-        out["detection_levels"] = tuple(out["detection_levels"])
+    for k in _TUPLE_FIELDS:
+        if k in out:
+            out[k] = tuple(out[k])
     return out
 
 
@@ -560,11 +603,15 @@ def _scaled_fields(d: dict[str, Any], factor: float) -> dict[str, Any]:
     for k in _PIXEL_STEP_FIELDS:
         if k in out:
             out[k] = max(1, round(out[k] * factor))
+    if "broad_sigmas_px" in out:
+        out["broad_sigmas_px"] = [v * factor for v in out["broad_sigmas_px"]]
     shift = math.log2(factor)
     if "detection_levels" in out and abs(shift - round(shift)) < 1e-9:
         out["detection_levels"] = sorted(
             {max(0, v + round(shift)) for v in out["detection_levels"]}
         )
+    if "broad_level" in out and abs(shift - round(shift)) < 1e-9:
+        out["broad_level"] = max(0, out["broad_level"] + round(shift))
     return out
 
 

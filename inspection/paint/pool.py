@@ -38,6 +38,7 @@ __all__ = [
     "noise_scale",
     "departure_score",
     "whitened_departure_score",
+    "bump_curvature_score",
 ]
 
 _MAD_TO_SIGMA = 1.4826
@@ -320,3 +321,95 @@ def whitened_departure_score(
     scale = 1.0 / (c_h * c_h * _gaussian_peak_weight(energy_sigma_px))
     excess = cv2.addWeighted(energy, scale, energy, 0.0, -floor * scale)
     return cv2.sqrt(cv2.max(excess, 0.0))
+
+
+def _second_derivative_kernels(sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """1-D Gaussian ``g`` (unit sum) and its second derivative ``g''`` (zero sum), 3.5 sigma."""
+    r = max(2, int(math.ceil(3.5 * sigma)))
+    d = np.arange(-r, r + 1, dtype=np.float64)
+    g = np.exp(-0.5 * (d / sigma) ** 2)
+    g /= g.sum()
+    g2 = (d * d / sigma**4 - 1.0 / sigma**2) * g
+    g2 -= g2.mean()  # exactly zero sum: a constant residual gives no response
+    return g.astype(np.float32), g2.astype(np.float32)
+
+
+def bump_curvature_score(
+    derivative: np.ndarray,
+    background: np.ndarray,
+    modulation: np.ndarray,
+    mask: np.ndarray,
+    *,
+    axis: str,
+    sigmas_px: tuple[float, ...],
+) -> np.ndarray:
+    """Matched filter for broad shallow bumps and dents, in robust sigmas of its output.
+
+    The derivative of the phase along the pattern axis follows the surface curvature along
+    that axis (the reflected screen coordinate moves with the slope). A compact bump of
+    height profile ``z(x, y)`` therefore leaves ``d^2 z / d axis^2`` in the residual
+    ``r = (D - background) * B``: negative at its crown, positive around it, with zero
+    integral, so smoothing ``r`` cancels it. The matched template is that curvature:
+    for a Gaussian bump of sigma ``s`` it is ``d^2 G_s / d axis^2`` (separable: the second
+    derivative of a Gaussian along the axis, a Gaussian across it). Per scale ``s``:
+
+    1. ``q_s = r * d^2 G_s / d axis^2`` (``r`` is 0 outside ``mask``);
+    2. ``q_s`` in robust sigmas: ``|q_s| / (1.4826 median |q_s|)``, the median over the
+       part of ``mask`` where the template's support lies inside it (all of ``mask`` if
+       there is none; subsampled, as in :func:`whitened_departure_score`);
+
+    and the score is the largest over the scales. The normalisation of each scale by its
+    own spread makes it a constant false-alarm rate for the texture at that scale (the
+    residual is coloured: orange peel, what the background leaves of the part's shape).
+
+    Parameters
+    ----------
+    derivative, background : ndarray of shape (h, w), float32
+        Signed phase derivative and its background (rad/px), one pyramid level.
+    modulation : ndarray of shape (h, w), float32
+        ``B``, grey levels.
+    mask : ndarray of shape (h, w), bool
+        Fringe region.
+    axis : {"x", "y"}
+        The axis of the derivative.
+    sigmas_px : tuple of float
+        Bump sigmas (px of this grid), each > 0.
+
+    Returns
+    -------
+    ndarray of shape (h, w), float32
+        Score in sigmas (0 everywhere when ``mask`` is empty).
+    """
+    check_same_shape(
+        [derivative, background, modulation, mask],
+        ["derivative", "background", "modulation", "mask"],
+    )
+    if axis not in ("x", "y"):
+        raise ValueError(f"axis: must be 'x' or 'y', got {axis!r}")
+    if not sigmas_px or not all(s > 0 for s in sigmas_px):
+        raise ValueError(f"sigmas_px: must be a non-empty list of values > 0, got {sigmas_px!r}")
+    mb = np.asarray(mask, bool)
+    m = mb.astype(np.float32)
+    d = np.asarray(derivative, np.float32)
+    r = cv2.multiply(cv2.subtract(d, np.asarray(background, np.float32)), modulation)
+    cv2.multiply(r, m, dst=r)
+    best = np.zeros_like(r)
+    # distance to the mask's boundary (the image border counts): the spread of each scale
+    # is taken where the template's support lies inside the mask, since at the boundary
+    # the cut-off residual responds too
+    dist = cv2.distanceTransform(
+        cv2.copyMakeBorder(mb.astype(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0),
+        cv2.DIST_C,
+        3,
+    )[1:-1, 1:-1]
+    for s in sigmas_px:
+        g, g2 = _second_derivative_kernels(float(s))
+        kx, ky = (g2, g) if axis == "x" else (g, g2)
+        q = cv2.sepFilter2D(r, cv2.CV_32F, kx, ky, borderType=cv2.BORDER_CONSTANT)
+        q = cv2.absdiff(q, 0.0)
+        inner = dist > len(g) // 2
+        mad = _subsample_median(q, inner if inner.any() else mb, _TIER_SAMPLES)
+        if mad is None or not mad > 0:
+            continue
+        cv2.max(best, cv2.multiply(q, 1.0 / (_MAD_TO_SIGMA * mad)), dst=best)
+    return best

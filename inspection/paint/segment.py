@@ -55,6 +55,7 @@ from inspection.paint.phase import (
     wrapped_phase,
 )
 from inspection.paint.pool import (
+    bump_curvature_score,
     departure_score,
     derivative_background,
     noise_scale,
@@ -170,6 +171,12 @@ class _Level:
     k: int
     score: np.ndarray
     whitened: bool = False
+    broad: bool = False
+
+    @property
+    def tier(self) -> bool:
+        """A tier (whitened or broad) adds defects; the pyramid levels measure them."""
+        return self.whitened or self.broad
 
 
 @dataclass
@@ -521,6 +528,38 @@ def _stage_pool(wk: SegmentWork) -> None:
             whitened = _Level(k, tier, whitened=True)
             seed_cells |= _seed_cells(wk, whitened, t, inner)
             wk.levels.append(whitened)
+    if cfg.broad_tier:
+        k = min(cfg.broad_level, wk.top)
+        f = 1 << k
+        der_k, mod_k = wk.pyramid[k]
+        # judged against the broadest background: a 2-6 mm bump is not to be swallowed
+        bg_k = _up(wk.backgrounds[wk.top][0], der_k.shape, cv2.INTER_LINEAR)
+        mask_k = _up(mask_u8, der_k.shape, cv2.INTER_NEAREST)
+        broad = _Level(
+            k,
+            bump_curvature_score(
+                der_k,
+                bg_k,
+                mod_k,
+                mask_k > 0,
+                axis=wk.axis,
+                sigmas_px=tuple(s / f for s in cfg.broad_sigmas_px),
+            ),
+            broad=True,
+        )
+        if cfg.broad_threshold_factor != 1.0:
+            cv2.multiply(broad.score, 1.0 / cfg.broad_threshold_factor, dst=broad.score)
+        # the filter's support must lie in the fringe region: near its boundary (and the
+        # image border) the cut-off residual itself looks like a bump
+        dist = cv2.distanceTransform(
+            cv2.copyMakeBorder(mask_k, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0),
+            cv2.DIST_L2,
+            3,
+        )[1:-1, 1:-1]
+        inner = cv2.compare(_up(mask_f, der_k.shape, cv2.INTER_LINEAR), rim - 1e-6, cv2.CMP_GE)
+        cv2.bitwise_and(inner, cv2.compare(dist, cfg.broad_margin_px / f, cv2.CMP_GE), dst=inner)
+        seed_cells |= _seed_cells(wk, broad, t, inner)
+        wk.levels.append(broad)
     wk.seed_cells = seed_cells
 
 
@@ -676,6 +715,7 @@ class _Found:
     threshold: float
     whitened: bool = False
     washout: bool = False
+    broad: bool = False
 
 
 def _one_per_defect(found: list[_Found]) -> list[_Found]:
@@ -745,7 +785,9 @@ def _stage_candidates(wk: SegmentWork) -> None:
                     continue  # belongs to the region of interest of another seed group
                 if not _passes_size(coarse, f, cfg):
                     too_large.append((_level_defect(coarse, f, x0, y0, t), "size"))
-                    if _too_large(coarse, f, cfg):  # the part's shape (not noise)
+                    # the part's shape (not noise); the broad tier's members are widened by
+                    # its filter and scored in other sigmas: no evidence of shape for the veto
+                    if _too_large(coarse, f, cfg) and not lv.broad:
                         shapes.append((coarse, f, score_k))
                     continue
                 if lv.whitened and coarse.area_px * f * f > cfg.tier_max_area_px:
@@ -754,6 +796,16 @@ def _stage_candidates(wk: SegmentWork) -> None:
                     too_large.append((_level_defect(coarse, f, x0, y0, t), "size"))
                     continue
                 cand = coarse.upscaled(f)
+                if lv.broad:  # the pyramid levels come first (wk.levels)
+                    over = [o for o in found if not o.whitened and o.cand.overlaps(cand)]
+                    if any(o.verdict is None for o in over):
+                        continue  # the pyramid's member reports it (as _one_per_defect would)
+                    if any(o.verdict == "edge" for o in over):
+                        # the tier's footprint is widened by its filter, so its own edge
+                        # test is weaker: where a pyramid level found an edge artefact,
+                        # the tier has found it too
+                        found.append(_Found(k, cand, "edge", t, True, broad=True))
+                        continue
                 win = cand.window
                 verdict, t_loc = _judge(
                     cand,
@@ -765,14 +817,23 @@ def _stage_candidates(wk: SegmentWork) -> None:
                 )
                 if verdict is None:  # the dense centroid, for the defects reported
                     # the whitened tier's own score is dense on the pixel grid, and its
-                    # members are those the plain energy (texture included) cannot place
-                    e = score_k[win] if lv.whitened and k == 0 else energy.on(k, win)
+                    # members are those the plain energy (texture included) cannot place;
+                    # the broad tier's matched filter peaks at the bump's centre, the plain
+                    # energy on its flanks
+                    if lv.whitened and k == 0:
+                        e = score_k[win]
+                    elif lv.broad:
+                        e = _up(
+                            score_k, (score_k.shape[0] * f, score_k.shape[1] * f), cv2.INTER_LINEAR
+                        )[win]
+                    else:
+                        e = energy.on(k, win)
                     inside = cand.region & geometry.mask[win]
                     floor = cfg.footprint_fraction * float(e[inside].max())
                     cx, cy = weighted_centroid(inside, np.maximum(e - floor, 0.0))
                     ox, oy = cand.origin
                     cand = dataclasses.replace(cand, centroid_px=(cx + ox, cy + oy))
-                found.append(_Found(k, cand, verdict, t_loc, lv.whitened))
+                found.append(_Found(k, cand, verdict, t_loc, lv.tier, broad=lv.broad))
         if cfg.residual_washout and shapes:
             # a residual washout was found by its drop of B: the washout test against its
             # surroundings asks for the same drop (washout_ratio is for members found by

@@ -160,7 +160,9 @@ def _band_segment(dip: bool, seed: int = 0) -> tuple[list[np.ndarray], list[floa
 @pytest.mark.parametrize("dip", [True, False])
 def test_segment_finds_the_washout_inside_a_too_large_member(dip):
     images, shifts = _band_segment(dip)
-    cfg = PaintConfig(residual_washout=True, curvature_filter=False)
+    # the washout search alone (the broad tier's matched filter also finds this dip, whose
+    # modulation drop bends the residual of the band)
+    cfg = PaintConfig(residual_washout=True, curvature_filter=False, broad_tier=False)
     res = inspect_segment(images, shifts, "x", cfg)
     # the band itself is the part's shape: removed by the size filter
     assert any(why == "size" and d.area_px > cfg.max_area_px for d, why in res.rejected)
@@ -172,6 +174,9 @@ def test_segment_finds_the_washout_inside_a_too_large_member(dip):
         assert res.defects == []
     # without the search the band hides the washout
     off = inspect_segment(
-        images, shifts, "x", PaintConfig(residual_washout=False, curvature_filter=False)
+        images,
+        shifts,
+        "x",
+        PaintConfig(residual_washout=False, curvature_filter=False, broad_tier=False),
     )
     assert off.defects == []
