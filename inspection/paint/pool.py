@@ -239,6 +239,16 @@ def _subsample_median(x: np.ndarray, m: np.ndarray, samples: int) -> float | Non
     return float(np.median(x[::stride, ::stride][sub_m]))
 
 
+def _masked_residual(
+    derivative: np.ndarray, background: np.ndarray, modulation: np.ndarray, mask: np.ndarray
+) -> np.ndarray:
+    """``(D - background) * B`` inside ``mask`` (float32 0/1), 0 outside (float32)."""
+    d = np.asarray(derivative, np.float32)
+    r = cv2.multiply(cv2.subtract(d, np.asarray(background, np.float32)), modulation)
+    cv2.multiply(r, mask, dst=r)
+    return r
+
+
 def whitened_departure_score(
     derivative: np.ndarray,
     background: np.ndarray,
@@ -305,9 +315,7 @@ def whitened_departure_score(
         )
     mb = np.asarray(mask, bool)
     m = mb.astype(np.float32)
-    d = np.asarray(derivative, np.float32)
-    r = cv2.multiply(cv2.subtract(d, np.asarray(background, np.float32)), modulation)
-    cv2.multiply(r, m, dst=r)
+    r = _masked_residual(derivative, background, modulation, m)
     weight = cv2.max(_gaussian(m, highpass_sigma_px), 1e-3)
     h = cv2.subtract(r, cv2.divide(_gaussian(r, highpass_sigma_px), weight))
     cv2.multiply(h, m, dst=h)
@@ -389,10 +397,7 @@ def bump_curvature_score(
     if not sigmas_px or not all(s > 0 for s in sigmas_px):
         raise ValueError(f"sigmas_px: must be a non-empty list of values > 0, got {sigmas_px!r}")
     mb = np.asarray(mask, bool)
-    m = mb.astype(np.float32)
-    d = np.asarray(derivative, np.float32)
-    r = cv2.multiply(cv2.subtract(d, np.asarray(background, np.float32)), modulation)
-    cv2.multiply(r, m, dst=r)
+    r = _masked_residual(derivative, background, modulation, mb.astype(np.float32))
     best = np.zeros_like(r)
     # distance to the mask's boundary (the image border counts): the spread of each scale
     # is taken where the template's support lies inside the mask, since at the boundary
