@@ -713,18 +713,19 @@ class _Found:
     cand: Candidate
     verdict: str | None
     threshold: float
-    whitened: bool = False
+    tier: bool = False  # found by a tier (whitened or broad), not a pyramid level
     washout: bool = False
     broad: bool = False
 
 
 def _one_per_defect(found: list[_Found]) -> list[_Found]:
     """Pool members found at several levels are one defect: keep the strongest of each
-    group of overlapping fused regions. Members of the whitened tier come after those of
-    the pyramid levels (its footprint of a larger defect may be only the sharp part, and
-    its scores are in other sigmas): it adds defects, it does not re-measure them."""
+    group of overlapping fused regions. Members of the tiers come after those of the
+    pyramid levels (the whitened tier's footprint of a larger defect may be only the sharp
+    part, the broad tier's is widened by its filter, and their scores are in other
+    sigmas): they add defects, they do not re-measure them."""
     out: list[_Found] = []
-    for f in sorted(found, key=lambda f: (f.whitened, -f.cand.peak)):
+    for f in sorted(found, key=lambda f: (f.tier, -f.cand.peak)):
         if not any(f.cand.overlaps(o.cand) for o in out):
             out.append(f)
     return out
@@ -797,14 +798,14 @@ def _stage_candidates(wk: SegmentWork) -> None:
                     continue
                 cand = coarse.upscaled(f)
                 if lv.broad:  # the pyramid levels come first (wk.levels)
-                    over = [o for o in found if not o.whitened and o.cand.overlaps(cand)]
+                    over = [o for o in found if not o.tier and o.cand.overlaps(cand)]
                     if any(o.verdict is None for o in over):
                         continue  # the pyramid's member reports it (as _one_per_defect would)
                     if any(o.verdict == "edge" for o in over):
                         # the tier's footprint is widened by its filter, so its own edge
                         # test is weaker: where a pyramid level found an edge artefact,
                         # the tier has found it too
-                        found.append(_Found(k, cand, "edge", t, True, broad=True))
+                        found.append(_Found(k, cand, "edge", t, tier=True, broad=True))
                         continue
                 win = cand.window
                 verdict, t_loc = _judge(
@@ -833,7 +834,7 @@ def _stage_candidates(wk: SegmentWork) -> None:
                     cx, cy = weighted_centroid(inside, np.maximum(e - floor, 0.0))
                     ox, oy = cand.origin
                     cand = dataclasses.replace(cand, centroid_px=(cx + ox, cy + oy))
-                found.append(_Found(k, cand, verdict, t_loc, lv.tier, broad=lv.broad))
+                found.append(_Found(k, cand, verdict, t_loc, tier=lv.tier, broad=lv.broad))
         if cfg.residual_washout and shapes:
             # a residual washout was found by its drop of B: the washout test against its
             # surroundings asks for the same drop (washout_ratio is for members found by
@@ -955,7 +956,7 @@ def _residual_washouts(
         return []
     r = int(cfg.fuse_px)
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    levels = [lv for lv in wk.levels if not lv.whitened]
+    levels = [lv for lv in wk.levels if not lv.tier]
     out: list[Candidate] = []
     h, w = roi.shape
     for i in range(1, n + 1):
