@@ -31,7 +31,7 @@ import math
 import cv2
 import numpy as np
 
-from inspection.paint._validate import check_image, check_same_shape
+from inspection.paint._validate import check_axis, check_image, check_same_shape
 
 __all__ = [
     "derivative_background",
@@ -392,8 +392,7 @@ def bump_curvature_score(
         [derivative, background, modulation, mask],
         ["derivative", "background", "modulation", "mask"],
     )
-    if axis not in ("x", "y"):
-        raise ValueError(f"axis: must be 'x' or 'y', got {axis!r}")
+    check_axis(axis)
     if not sigmas_px or not all(s > 0 for s in sigmas_px):
         raise ValueError(f"sigmas_px: must be a non-empty list of values > 0, got {sigmas_px!r}")
     mb = np.asarray(mask, bool)
